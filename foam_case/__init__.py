@@ -1,0 +1,1 @@
+"""macfsi: foam_case package."""

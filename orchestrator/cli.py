@@ -1,0 +1,111 @@
+"""The ``macfsi`` command line.
+
+Every command validates the scene (file + ``--set key=value`` overrides) before it does
+any expensive work; bad input exits with status 2 and a message naming the key, its
+value and the valid range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from .scene import SceneError, describe_keys, load_scene
+
+log = logging.getLogger("macfsi")
+
+
+def _scene_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", type=Path, help="scene TOML file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene key, e.g. --set fluid.mu=2.0 (repeatable)")
+
+
+def cmd_keys(args: argparse.Namespace) -> int:
+    print(describe_keys())
+    return 0
+
+
+def cmd_pi(args: argparse.Namespace) -> int:
+    from .pi_groups import pi_groups
+
+    groups = pi_groups(load_scene(args.scene, args.overrides))
+    if args.json:
+        print(json.dumps(groups.as_dict(), indent=2))
+        return 0
+    for key, value in groups.as_dict().items():
+        if key != "regime":
+            print(f"{key:<20} {value:.6g}" if isinstance(value, float) else f"{key:<20} {value}")
+    print(f"regime: {groups.regime()}")
+    return 0
+
+
+def cmd_mesh(args: argparse.Namespace) -> int:
+    from .mesh import build_meshes, plot_cross_section, write_vtu
+
+    scene = load_scene(args.scene, args.overrides)
+    meshes = build_meshes(scene.geometry, scene.numerics.mesh)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_vtu(meshes.solid, args.out / "solid_mesh.vtu")
+    write_vtu(meshes.fluid, args.out / "fluid_mesh.vtu")
+    plot_cross_section(meshes, args.out / "cross_section.png")
+    print(meshes.section.describe())
+    print(f"solid: {len(meshes.solid.hexes)} hexes, {len(meshes.solid.points)} nodes; "
+          f"fluid: {len(meshes.fluid.cells)} cells; written to {args.out}")
+    return 0
+
+
+def cmd_solid(args: argparse.Namespace) -> int:
+    from .dry import run_dry_cell
+
+    scene = load_scene(args.scene, args.overrides)
+    result = run_dry_cell(scene, args.out, progress=not args.quiet)
+    print(f"dry cell: {result.n_steps} steps in {result.wall_time_s:.1f} s; "
+          f"peak |stress| {result.max_abs_stress / 1e6:.4g} MPa, "
+          f"cavity volume change {100 * result.max_cavity_volume_change:.3g} %")
+    print(f"history: {result.history_path}\nsolid VTU series: {result.vtu_series}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="macfsi", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("keys", help="list every scene key with its unit, default and range")
+    p.set_defaults(func=cmd_keys)
+
+    p = sub.add_parser("pi", help="dimensionless groups of a scene and the regime they imply")
+    _scene_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_pi)
+
+    p = sub.add_parser("mesh", help="build the solid and fluid meshes; write VTU and a PNG")
+    _scene_args(p)
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.set_defaults(func=cmd_mesh)
+
+    p = sub.add_parser("solid", help="the dry cell (no fluid) through the reference load cycle")
+    _scene_args(p)
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_solid)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except SceneError as exc:
+        print(f"macfsi: invalid scene: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,318 @@
+"""Scenes: a TOML file (plus ``key.path=value`` overrides) -> validated frozen dataclasses.
+
+Every field's unit, default and valid range is declared once, in the dataclasses below;
+defaults are the reference study (``shared/reference/seed-summary.md``). Values are SI
+inside the code; a scene file may write them with units (see :mod:`orchestrator.units`).
+
+Example
+-------
+>>> scene = load_scene("cases/default.toml", overrides=["fluid.mu=2.0", "numerics.mesh=coarse"])
+>>> scene.fluid.mu
+2.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import tomli_w
+
+from .units import to_si
+
+
+class SceneError(ValueError):
+    """Invalid scene: the message names the key, the value and the valid range."""
+
+
+def _q(default: Any, unit: str = "1", lo: float | None = None, hi: float | None = None,
+       lo_open: bool = True, hi_open: bool = True, doc: str = "") -> Any:
+    """A numeric field with its SI unit and valid range (open bounds by default)."""
+    return field(default=default, metadata=dict(unit=unit, lo=lo, hi=hi, lo_open=lo_open,
+                                                hi_open=hi_open, doc=doc))
+
+
+def _choice(default: str, choices: Sequence[str], doc: str = "") -> Any:
+    return field(default=default, metadata=dict(choices=tuple(choices), doc=doc))
+
+
+def _int(default: int, lo: int, hi: int | None = None, doc: str = "") -> Any:
+    return field(default=default, metadata=dict(integer=True, lo=lo, hi=hi, lo_open=False,
+                                                hi_open=False, unit="1", doc=doc))
+
+
+CAVITY_SHAPES = ("slot", "rounded_slot", "ellipse", "hourglass")
+MESH_LEVELS = ("coarse", "medium", "fine")
+FIDELITIES = ("3d", "slice", "auto")
+COUPLING_METHODS = ("constant", "aitken", "iqn-ils")
+SOLID_DYNAMICS = ("quasi-static", "dynamic")
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """Quarter cross-section x half length of one tube/matrix cell (SI)."""
+
+    cell_height: float = _q(2.0e-3, "m", 0.0, doc="H, cell height along y (loading direction)")
+    cell_width: float = _q(1.0e-3, "m", 0.0, doc="W, cell width along x")
+    tube_half_length: float = _q(10.0e-3, "m", 0.0, doc="L_T, tube half-length along z")
+    cavity_shape: str = _choice("slot", CAVITY_SHAPES, doc="cavity cross-section shape")
+    cavity_gap: float = _q(0.1e-3, "m", 0.0, doc="cavity width along x (distance between side walls)")
+    tube_volume_fraction: float = _q(0.243, "1", 0.0, 1.0, doc="tube wall material / cell")
+    fluid_volume_fraction: float = _q(0.075, "1", 0.0, 1.0, doc="cavity / cell")
+    waist_ratio: float = _q(0.5, "1", 0.0, 1.0, hi_open=False,
+                            doc="hourglass: gap at y=0 / gap at the ends")
+
+
+@dataclass(frozen=True)
+class TubeConfig:
+    """Saint Venant-Kirchhoff tube wall."""
+
+    E: float = _q(2000e6, "Pa", 0.0, doc="Young's modulus")
+    nu: float = _q(0.35, "1", -1.0, 0.5, doc="Poisson's ratio")
+    rho: float = _q(1100.0, "kg/m^3", 0.0, doc="density")
+
+
+@dataclass(frozen=True)
+class MatrixConfig:
+    """Nearly incompressible Neo-Hookean matrix."""
+
+    G: float = _q(10e6, "Pa", 0.0, doc="shear modulus")
+    nu: float = _q(0.4995, "1", -1.0, 0.5, doc="Poisson's ratio")
+    rho: float = _q(1100.0, "kg/m^3", 0.0, doc="density")
+
+
+@dataclass(frozen=True)
+class FluidConfig:
+    """Incompressible Newtonian fluid in the cavity."""
+
+    rho: float = _q(970.0, "kg/m^3", 0.0, doc="density")
+    mu: float = _q(4.5, "Pa s", 0.0, doc="dynamic viscosity")
+
+
+@dataclass(frozen=True)
+class LoadingConfig:
+    """Top-face displacement v(t) = (A/2)(1 - cos(omega t)), A = amplitude_ratio * H."""
+
+    amplitude_ratio: float = _q(-0.0125, "1", -0.5, 0.0, doc="A/H (compression: negative)")
+    omega: float = _q(20.0 * math.pi, "rad/s", 0.0, doc="angular frequency")
+
+
+@dataclass(frozen=True)
+class NumericsConfig:
+    mesh: str = _choice("coarse", MESH_LEVELS, doc="mesh level")
+    steps_per_cycle: int = _int(36, 4, doc="time steps per load cycle")
+    cycles: float = _q(1.5, "1", 0.0, doc="load cycles simulated (the last full one is the steady cycle)")
+    fidelity: str = _choice("3d", FIDELITIES, doc="3d coupled run, slice model, or automatic")
+    solid_dynamics: str = _choice("quasi-static", SOLID_DYNAMICS, doc="solid time integration")
+    vtu_interval: int = _int(1, 0, doc="write the solid VTU every N steps (0: never)")
+
+
+@dataclass(frozen=True)
+class CouplingConfig:
+    method: str = _choice("iqn-ils", COUPLING_METHODS, doc="Picard acceleration")
+    tolerance: float = _q(1e-4, "1", 0.0, 1.0, doc="relative interface displacement residual")
+    max_iterations: int = _int(50, 1, doc="Picard iterations per time step")
+    relaxation: float = _q(0.5, "1", 0.0, 1.0, hi_open=False,
+                           doc="constant relaxation factor / Aitken's first factor")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A complete, validated scene (SI units)."""
+
+    name: str = "default"
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    tube: TubeConfig = field(default_factory=TubeConfig)
+    matrix: MatrixConfig = field(default_factory=MatrixConfig)
+    fluid: FluidConfig = field(default_factory=FluidConfig)
+    loading: LoadingConfig = field(default_factory=LoadingConfig)
+    numerics: NumericsConfig = field(default_factory=NumericsConfig)
+    coupling: CouplingConfig = field(default_factory=CouplingConfig)
+
+    @property
+    def amplitude(self) -> float:
+        """A, the peak top-face displacement of the whole cell (m, negative)."""
+        return self.loading.amplitude_ratio * self.geometry.cell_height
+
+    @property
+    def period(self) -> float:
+        """Load period 2 pi / omega (s)."""
+        return 2.0 * math.pi / self.loading.omega
+
+    @property
+    def time_step(self) -> float:
+        """dt = period / steps_per_cycle (s)."""
+        return self.period / self.numerics.steps_per_cycle
+
+    @property
+    def n_steps(self) -> int:
+        """Number of time steps in the run."""
+        return int(round(self.numerics.cycles * self.numerics.steps_per_cycle))
+
+    def top_displacement(self, t: float) -> float:
+        """Prescribed y-displacement of the modelled top face y = H/2 (m).
+
+        The quarter model's top face moves by v(t) = (A/2)(1 - cos(omega t)), so the
+        engineering strain v / (H/2) runs between 0 and 2|A|/H.
+        """
+        return 0.5 * self.amplitude * (1.0 - math.cos(self.loading.omega * t))
+
+
+SECTIONS: dict[str, type] = {f.name: f.default_factory for f in fields(Scene)
+                             if f.default_factory is not dataclasses.MISSING}
+
+
+def _range_text(meta: Mapping[str, Any]) -> str:
+    lo, hi = meta.get("lo"), meta.get("hi")
+    left = "-inf" if lo is None else f"{lo:g}"
+    right = "inf" if hi is None else f"{hi:g}"
+    lb = "(" if lo is None or meta["lo_open"] else "["
+    rb = ")" if hi is None or meta["hi_open"] else "]"
+    return f"{lb}{left}, {right}{rb}"
+
+
+def _check_field(key: str, value: Any, meta: Mapping[str, Any]) -> Any:
+    """Convert one raw value to its SI type and check its range."""
+    if "choices" in meta:
+        if value not in meta["choices"]:
+            raise SceneError(f"{key} = {value!r} is not one of {', '.join(meta['choices'])}")
+        return value
+    if meta.get("integer"):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SceneError(f"{key} = {value!r} must be an integer in {_range_text(meta)}")
+    else:
+        try:
+            value = to_si(value, meta["unit"], key)
+        except ValueError as exc:
+            raise SceneError(str(exc)) from None
+    lo, hi = meta.get("lo"), meta.get("hi")
+    bad_lo = lo is not None and (value <= lo if meta["lo_open"] else value < lo)
+    bad_hi = hi is not None and (value >= hi if meta["hi_open"] else value > hi)
+    if bad_lo or bad_hi or (isinstance(value, float) and not math.isfinite(value)):
+        unit = "" if meta["unit"] == "1" else f" {meta['unit']}"
+        raise SceneError(f"{key} = {value!r}{unit} is outside the valid range {_range_text(meta)}{unit}")
+    return value
+
+
+def _parse_override(text: str) -> tuple[list[str], Any]:
+    """``"fluid.mu=2.0"`` -> (["fluid", "mu"], 2.0); the value is read as TOML, else as a string."""
+    if "=" not in text:
+        raise SceneError(f"override {text!r} is not of the form key.path=value")
+    key, raw = (s.strip() for s in text.split("=", 1))
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key.split("."), value
+
+
+def scene_from_dict(data: Mapping[str, Any], overrides: Sequence[str] = ()) -> Scene:
+    """Build a validated :class:`Scene` from nested raw values and ``key.path=value`` overrides.
+
+    Raises
+    ------
+    SceneError
+        Unknown key, bad type, out-of-range value or an infeasible geometry.
+    """
+    raw: dict[str, Any] = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in data.items()}
+    for text in overrides:
+        path, value = _parse_override(text)
+        if len(path) == 1:
+            raw[path[0]] = value
+        elif len(path) == 2:
+            section = raw.setdefault(path[0], {})
+            if not isinstance(section, dict):
+                raise SceneError(f"override {text!r}: {path[0]} is not a section")
+            section[path[1]] = value
+        else:
+            raise SceneError(f"override {text!r}: keys are section.name (two levels)")
+
+    kwargs: dict[str, Any] = {}
+    for name, value in raw.items():
+        if name == "name":
+            if not isinstance(value, str) or not value:
+                raise SceneError(f"name = {value!r} must be a non-empty string")
+            kwargs["name"] = value
+            continue
+        if name not in SECTIONS:
+            valid = ", ".join(["name", *SECTIONS])
+            raise SceneError(f"unknown scene key {name!r}; valid top-level keys: {valid}")
+        if not isinstance(value, Mapping):
+            raise SceneError(f"{name} must be a table of keys, got {value!r}")
+        cls = SECTIONS[name]
+        known = {f.name: f for f in fields(cls)}
+        section: dict[str, Any] = {}
+        for key, item in value.items():
+            if key not in known:
+                raise SceneError(f"unknown scene key {name}.{key}; valid keys in [{name}]: "
+                                 f"{', '.join(known)}")
+            section[key] = _check_field(f"{name}.{key}", item, known[key].metadata)
+        kwargs[name] = cls(**section)
+    scene = Scene(**kwargs)
+    _check_consistency(scene)
+    return scene
+
+
+def _check_consistency(scene: Scene) -> None:
+    """Cross-field checks that single ranges cannot express."""
+    g = scene.geometry
+    total = g.tube_volume_fraction + g.fluid_volume_fraction
+    if total >= 1.0:
+        raise SceneError(
+            f"geometry.tube_volume_fraction + geometry.fluid_volume_fraction = {total:g} must be "
+            "< 1 so that the tube lies inside the cell")
+    if g.cavity_gap >= g.cell_width:
+        raise SceneError(f"geometry.cavity_gap = {g.cavity_gap:g} m must be < geometry.cell_width "
+                         f"= {g.cell_width:g} m")
+    # The shape solver checks that cavity and tube fit (it names the keys that do not).
+    from .geometry import cross_section
+
+    cross_section(g)
+    if scene.n_steps < 1:
+        raise SceneError(f"numerics.cycles = {scene.numerics.cycles:g} gives no time step at "
+                         f"numerics.steps_per_cycle = {scene.numerics.steps_per_cycle}")
+
+
+def load_scene(path: str | Path, overrides: Sequence[str] = ()) -> Scene:
+    """Read a TOML scene file, apply overrides and validate (before any expensive work)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise SceneError(f"scene file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"scene file {path} is not valid TOML: {exc}") from None
+    return scene_from_dict(data, overrides)
+
+
+def scene_to_dict(scene: Scene) -> dict[str, Any]:
+    """Every value of the scene, defaults included, as plain SI numbers and strings."""
+    return dataclasses.asdict(scene)
+
+
+def write_scene(scene: Scene, path: str | Path) -> Path:
+    """Write the resolved scene (every default written out, SI units) as TOML."""
+    path = Path(path)
+    header = "# Resolved macfsi scene: every value in SI units (m, Pa, kg/m^3, Pa s, rad/s).\n"
+    path.write_text(header + tomli_w.dumps(scene_to_dict(scene)))
+    return path
+
+
+def describe_keys() -> str:
+    """A table of every scene key with its unit, default and valid range (for ``--help``)."""
+    lines = []
+    for section, cls in SECTIONS.items():
+        for f in fields(cls):
+            meta = f.metadata
+            valid = (", ".join(meta["choices"]) if "choices" in meta else _range_text(meta))
+            unit = meta.get("unit", "")
+            unit = "" if unit in ("1", "") else unit
+            lines.append(f"{section}.{f.name:<22} {str(f.default):<12} {unit:<7} {valid:<16} "
+                         f"{meta.get('doc', '')}")
+    return "\n".join(lines)

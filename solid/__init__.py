@@ -1,0 +1,1 @@
+"""macfsi: solid package."""

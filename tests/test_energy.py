@@ -1,0 +1,104 @@
+"""Single-cycle efficiency against stress histories whose value is known exactly.
+
+Strain history of the reference load: eps(t) = (eps0/2)(1 - cos omega t).
+Exact values come from adaptive quadrature of the analytic power (scipy.integrate.quad,
+root-split at the sign changes), independent of the trapezoidal sums under test.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.optimize import brentq
+
+from orchestrator.energy import cycle_energy, steady_cycle
+
+OMEGA = 2 * math.pi * 10.0
+T = 2 * math.pi / OMEGA
+EPS0 = -0.025
+
+
+def strain(t):
+    return 0.5 * EPS0 * (1 - np.cos(OMEGA * t))
+
+
+def strain_rate(t):
+    return 0.5 * EPS0 * OMEGA * np.sin(OMEGA * t)
+
+
+def kelvin_voigt(t, k=1e6, eta=2e4):
+    return k * strain(t) + eta * strain_rate(t)
+
+
+def standard_linear_solid(t, e1=1e6, e2=3e6, tau=4e-3):
+    """Spring e1 parallel to a Maxwell arm (e2, relaxation time tau), steady state."""
+    # The constant part of the strain does not load the Maxwell arm in steady state.
+    z = 1j * OMEGA * tau / (1 + 1j * OMEGA * tau)
+    maxwell = -0.5 * EPS0 * e2 * np.real(z * np.exp(1j * OMEGA * t))
+    return e1 * strain(t) + maxwell
+
+
+def exact_cycle(stress_fn):
+    """(dissipated, positive work) by adaptive quadrature of p = sigma * eps_dot."""
+    power = lambda t: stress_fn(t) * strain_rate(t)
+    grid = np.linspace(0, T, 721)
+    p = power(grid)
+    cuts = [0.0] + [brentq(power, a, b, xtol=1e-15) for a, b, pa, pb in
+                    zip(grid[:-1], grid[1:], p[:-1], p[1:]) if pa * pb < 0] + [T]
+    parts = [quad(power, a, b, epsabs=0, epsrel=1e-12, limit=200)[0]
+             for a, b in zip(cuts[:-1], cuts[1:])]
+    return sum(parts), sum(x for x in parts if x > 0)
+
+
+def sampled(stress_fn, steps_per_cycle, cycles=1.5):
+    t = np.arange(int(round(cycles * steps_per_cycle)) + 1) * T / steps_per_cycle
+    return t, strain(t), stress_fn(t)
+
+
+def test_elastic_solid_dissipates_nothing():
+    """sigma = k eps: the trapezoidal loop area telescopes to zero (round-off)."""
+    t, e, s = sampled(lambda t: 5e6 * strain(t), 36)
+    ce = cycle_energy(t, e, s, T)
+    assert ce.energy_input > 0
+    assert abs(ce.efficiency) < 1e-12
+
+
+def test_viscous_body_returns_nothing():
+    """sigma = eta eps_dot: every work increment is >= 0, so Sigma = 1 exactly."""
+    t, e, s = sampled(lambda t: 3e4 * strain_rate(t), 36)
+    assert cycle_energy(t, e, s, T).efficiency == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("model", [kelvin_voigt, standard_linear_solid])
+def test_viscoelastic_efficiency_converges_to_exact_at_second_order(model):
+    """Sigma, W_diss and W_in vs quadrature: within 0.5 % at 144 steps per cycle, and the
+    observed order of the efficiency error between 144 and 576 steps is 2 +- 0.3."""
+    w_diss, w_in = exact_cycle(model)
+    sigma_exact = w_diss / w_in
+    errors = []
+    for n in (144, 576):
+        ce = cycle_energy(*sampled(model, n), T)
+        errors.append(abs(ce.efficiency - sigma_exact))
+        if n == 144:
+            assert ce.energy_dissipated == pytest.approx(w_diss, rel=5e-3)
+            assert ce.energy_input == pytest.approx(w_in, rel=5e-3)
+            assert ce.efficiency == pytest.approx(sigma_exact, rel=5e-3)
+    order = math.log(errors[0] / errors[1]) / math.log(4)
+    assert 1.7 < order < 2.3
+    assert 0 < sigma_exact < 1
+
+
+def test_kelvin_voigt_loop_area_closed_form():
+    """KV loop area = eta * integral of eps_dot^2 = eta pi omega eps0^2 / 4 (per cycle)."""
+    eta = 2e4
+    w_diss, _ = exact_cycle(kelvin_voigt)
+    assert w_diss == pytest.approx(eta * math.pi * OMEGA * EPS0 ** 2 / 4, rel=1e-10)
+
+
+def test_steady_cycle_is_the_last_full_period():
+    t = np.arange(55) * T / 36
+    cyc = steady_cycle(t, T)
+    assert t[cyc][0] == pytest.approx(t[-1] - T) and len(t[cyc]) == 37
+    with pytest.raises(ValueError, match="less than one period"):
+        steady_cycle(t[:20], T)

@@ -1,0 +1,41 @@
+"""Pi groups against the figures the reference study quotes for its similarity set."""
+
+import math
+
+import pytest
+
+from orchestrator.pi_groups import pi_groups
+from orchestrator.scene import load_scene
+
+
+def groups(omega_pi, omega_mu_pi):
+    """Reference similarity scene at omega = omega_pi * pi, omega*mu = omega_mu_pi * pi Pa."""
+    mu = omega_mu_pi / omega_pi
+    return pi_groups(load_scene("cases/default.toml", [f"loading.omega={omega_pi * math.pi}",
+                                                        f"fluid.mu={mu}"]))
+
+
+def test_reynolds_range_of_the_similarity_study():
+    """Reference: Re spans about 3e-4 .. 3e-1 over omega = 20..200 pi, omega*mu = 20..200 pi Pa."""
+    assert groups(20, 200).reynolds == pytest.approx(3.0e-4, rel=0.05)
+    assert groups(200, 20).reynolds == pytest.approx(3.0e-1, rel=0.05)
+
+
+def test_solid_inertia_bounds_of_the_similarity_study():
+    """Reference: rho H W omega^2 / E <= 3e-5 (matrix), <= 4e-7 (tube) at omega = 200 pi."""
+    g = groups(200, 100)
+    assert g.inertia_matrix == pytest.approx(2.9e-5, rel=0.02)
+    assert g.inertia_tube == pytest.approx(4.3e-7, rel=0.02)
+    assert g.solid_quasi_static and g.fluid_stokes
+    assert "only through omega*mu" in g.regime()
+
+
+def test_groups_that_do_not_depend_on_the_load():
+    g = groups(20, 90)
+    assert (g.height_to_length, g.width_to_height, g.amplitude_ratio) == (0.2, 0.5, -0.0125)
+    assert g.stiffness_tube == pytest.approx(2e9 / (90 * math.pi))
+
+
+def test_inertial_regime_is_reported():
+    g = groups(200, 0.2)
+    assert not g.fluid_stokes and "does not hold" in g.regime()
