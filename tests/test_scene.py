@@ -79,7 +79,7 @@ def test_malformed_override_and_missing_file():
 
 def test_resolved_scene_round_trips(tmp_path):
     """The written scene holds every default and reloads to the same scene."""
-    s = load_scene(DEFAULT, ["fluid.mu=1.25", "geometry.cavity_shape=ellipse"])
+    s = load_scene(DEFAULT, ["fluid.mu=1.25", "geometry.cavity_shape=rounded_slot"])
     path = write_scene(s, tmp_path / "scene.toml")
     text = path.read_text()
     assert "waist_ratio" in text and "max_iterations" in text

@@ -1,0 +1,81 @@
+"""The dry cell: the solid alone (cavity at zero pressure) through the reference load cycle."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .history import HISTORY_FILE, History
+from .mesh import build_meshes
+from .scene import Scene, write_scene
+from .solid_cell import SolidCell
+from .vtk_series import VtuSeries
+
+log = logging.getLogger(__name__)
+
+DRY_COLUMNS = ("step", "t", "omega_t", "top_displacement", "strain", "stress_avg",
+               "cavity_volume", "closure_mid", "closure_exit", "strain_energy", "j_min_matrix",
+               "j_max_matrix", "newton_iterations", "wall_time_s")
+
+
+@dataclass(frozen=True)
+class DryResult:
+    n_steps: int
+    wall_time_s: float
+    max_abs_stress: float
+    max_cavity_volume_change: float
+    history_path: Path
+    vtu_series: Path
+
+
+def run_dry_cell(scene: Scene, out: str | Path, progress: bool = True) -> DryResult:
+    """Run the dry cell and write ``history.csv``, the solid VTU series and the scene.
+
+    Parameters
+    ----------
+    scene : validated scene; its loading, mesh level and steps are used.
+    out : output directory (created).
+    progress : show a progress bar on stderr.
+    """
+    start = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_scene(scene, out / "scene.toml")
+    meshes = build_meshes(scene.geometry, scene.numerics.mesh)
+    cell = SolidCell(scene, meshes)
+    history = History(out / HISTORY_FILE, DRY_COLUMNS)
+    mesh = meshes.solid
+    series = VtuSeries(out, "solid", mesh.points, mesh.hexes, {"region": mesh.region})
+    interval = scene.numerics.vtu_interval
+    log.info("dry cell: %d hexes, %d dofs, %d steps", len(mesh.hexes), cell.model.ndof, scene.n_steps)
+
+    state = cell.initial_state()
+    stresses, volumes = [], []
+    bar = tqdm(range(scene.n_steps + 1), desc="dry cell", unit="step", disable=not progress)
+    for step in bar:
+        t0 = time.perf_counter()
+        iterations = 0
+        if step > 0:
+            state, info = cell.solve(state, step * scene.time_step)
+            iterations = info.total_iterations
+        row = cell.observe(state) | {"step": step, "newton_iterations": iterations,
+                                     "wall_time_s": time.perf_counter() - t0}
+        history.append({k: row[k] for k in DRY_COLUMNS})
+        stresses.append(row["stress_avg"])
+        volumes.append(row["cavity_volume"])
+        if interval and step % interval == 0:
+            series.write(step, state.t, {"displacement": np.asarray(state.u)})
+        bar.set_postfix(strain=f"{row['strain']:.4f}", newton=iterations)
+    return DryResult(
+        n_steps=scene.n_steps,
+        wall_time_s=time.perf_counter() - start,
+        max_abs_stress=float(np.max(np.abs(stresses))),
+        max_cavity_volume_change=float(np.max(np.abs(np.array(volumes) / cell.cavity_volume0 - 1))),
+        history_path=history.path,
+        vtu_series=series.pvd,
+    )

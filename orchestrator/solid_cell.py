@@ -1,0 +1,137 @@
+"""The solid side of one cell: materials, boundary conditions, solves and observables.
+
+Boundary conditions of the modelled quarter (reference study):
+
+- top ``y = H/2``: ``u_y = v(t)`` (prescribed);
+- ``y = 0``: ``u_y = 0``; ``x = 0``: ``u_x = 0``; outer ``x = W/2``: ``u_x = 0``;
+- ``z = 0`` and the exit ``z = L_T``: ``u_z = 0``.
+
+Used by the dry cell (no fluid) and by the coupled run (interface forces from the fluid).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from solid import (DynamicOptions, DynamicSolver, FacetSet, Loads, NeoHookean, NewtonOptions,
+                   SaintVenantKirchhoff, SolidModel, SolidState, StaticSolver, SolveInfo,
+                   enclosed_volume, jacobian_range, node_dofs, reaction_force, strain_energy)
+
+from .mesh import MATRIX, TUBE, CellMeshes
+from .scene import Scene
+
+#: (facet set, displacement component) pairs held at zero.
+ZERO_DISPLACEMENT = (("bottom", 1), ("symmetry_x", 0), ("outer", 0), ("symmetry_z", 2), ("exit", 2))
+
+
+def materials(scene: Scene) -> list:
+    """Materials indexed by region id (``MATRIX``, ``TUBE``)."""
+    mats: list = [None, None]
+    mats[MATRIX] = NeoHookean(G=scene.matrix.G, nu=scene.matrix.nu, rho=scene.matrix.rho)
+    mats[TUBE] = SaintVenantKirchhoff(E=scene.tube.E, nu=scene.tube.nu, rho=scene.tube.rho)
+    return mats
+
+
+def _side_wall_probe(meshes: CellMeshes, z_target: float) -> int:
+    """Interface node on the cavity side wall at half wall height (y = 0), nearest z_target."""
+    pts = meshes.solid.points
+    iface = meshes.solid.nodes("interface")
+    on_plane = iface[np.isclose(pts[iface, 1], 0.0, atol=1e-12)]
+    # At y = 0 the interface runs only along the side wall: its largest x is the wall.
+    x_wall = pts[on_plane, 0].max()
+    wall = on_plane[np.isclose(pts[on_plane, 0], x_wall, rtol=1e-9)]
+    return int(wall[np.argmin(np.abs(pts[wall, 2] - z_target))])
+
+
+@dataclass
+class SolidCell:
+    """Solid model of one cell with its boundary conditions and observables.
+
+    Parameters
+    ----------
+    scene : the scene (materials, loading, numerics).
+    meshes : the cell's meshes (only the solid one is used here).
+    newton : Newton options for the solid solves.
+    """
+
+    scene: Scene
+    meshes: CellMeshes
+    newton: NewtonOptions = NewtonOptions(modified=True)
+
+    def __post_init__(self):
+        mesh = self.meshes.solid
+        self.model = SolidModel(mesh.points, mesh.hexes, mesh.region, materials(self.scene))
+        fixed = [node_dofs(mesh.nodes(name), [c]) for name, c in ZERO_DISPLACEMENT]
+        self.top_dofs = node_dofs(mesh.nodes("top"), [1])
+        self.fixed_dofs = np.unique(np.concatenate(fixed + [self.top_dofs]))
+        self._top_mask = np.isin(self.fixed_dofs, self.top_dofs)
+        if self.scene.numerics.solid_dynamics == "dynamic":
+            self.solver = DynamicSolver(self.model, self.fixed_dofs, self.newton, DynamicOptions())
+        else:
+            self.solver = StaticSolver(self.model, self.fixed_dofs, self.newton)
+        self.interface = FacetSet.from_quads(self.model, mesh.facets["interface"])
+        g = self.scene.geometry
+        self.top_area = 0.5 * g.cell_width * g.tube_half_length
+        self.volume = 0.25 * g.cell_width * g.cell_height * g.tube_half_length
+        self.probe_mid = _side_wall_probe(self.meshes, 0.5 * g.tube_half_length)
+        self.probe_exit = _side_wall_probe(self.meshes, g.tube_half_length)
+        self.cavity_volume0 = self.cavity_volume(self.initial_state())
+
+    def initial_state(self) -> SolidState:
+        return SolidState.zeros(self.model.n_nodes)
+
+    def fixed_values(self, t: float) -> np.ndarray:
+        """Values of the prescribed dofs at time ``t`` (m)."""
+        values = np.zeros(len(self.fixed_dofs))
+        values[self._top_mask] = self.scene.top_displacement(t)
+        return values
+
+    def solve(self, state: SolidState, t: float, loads: Loads | None = None,
+              start_loads: Loads | None = None) -> tuple[SolidState, SolveInfo]:
+        """Advance from ``state`` to time ``t`` under ``loads``.
+
+        Raises
+        ------
+        RuntimeError
+            If Newton does not converge (the message says where and how far it got).
+        """
+        values = self.fixed_values(t)
+        if isinstance(self.solver, DynamicSolver):
+            new, info = self.solver.step(state, t - state.t, values, loads, start_loads=start_loads)
+            new = new.replace(t=t)
+        else:
+            new, info = self.solver.solve(state, values, loads, start_loads=start_loads, t=t)
+        if not info.converged:
+            raise RuntimeError(f"solid Newton failed at t = {t:.6g} s: {info.message}")
+        return new, info
+
+    # ------------------------------------------------------------------ observables
+    def cavity_volume(self, state: SolidState) -> float:
+        """Cavity volume of the modelled quarter (m^3)."""
+        return enclosed_volume(self.model, state, self.interface, axis=0)
+
+    def observe(self, state: SolidState, loads: Loads | None = None) -> dict[str, float]:
+        """History fields of a converged state (SI; see orchestrator.history.COLUMNS)."""
+        g = self.scene.geometry
+        v = self.scene.top_displacement(state.t)
+        mass = getattr(self.solver, "mass", None)
+        force = reaction_force(self.model, state, self.top_dofs, loads, mass)
+        j = jacobian_range(self.model, state)[MATRIX]
+        pts = self.model.points
+        closure = {name: -state.u[node, 0] / pts[node, 0]
+                   for name, node in (("closure_mid", self.probe_mid),
+                                      ("closure_exit", self.probe_exit))}
+        return {
+            "t": state.t,
+            "omega_t": self.scene.loading.omega * state.t,
+            "top_displacement": v,
+            "strain": v / (0.5 * g.cell_height),
+            "stress_avg": force / self.top_area,
+            "cavity_volume": self.cavity_volume(state),
+            "strain_energy": strain_energy(self.model, state),
+            "j_min_matrix": j["min_theta"],
+            "j_max_matrix": j["max_theta"],
+            **closure,
+        }
