@@ -1,1 +1,54 @@
-"""macfsi: solid package."""
+"""macfsi solid: total-Lagrangian finite-strain hexahedral solver for the tube/matrix cell.
+
+Works on a given mesh passed as plain arrays (SI units: m, Pa, kg/m^3, s); does
+not import ``foam_case`` or ``orchestrator``. Trilinear hexes with 2x2x2 Gauss
+points; Saint Venant-Kirchhoff (plain Q1) and Neo-Hookean (Q1/P0 mean
+dilatation, locking-free); Newton with line search and load-increment cutting;
+quasi-static or implicit dynamics (Newmark / generalized-alpha); MKL PARDISO
+with a scipy fallback.
+
+Example::
+
+    import numpy as np
+    from solid import *
+    model = SolidModel(points, hexes, element_region,
+                       [SaintVenantKirchhoff(E=2e9, nu=0.35, rho=1100), NeoHookean(G=10e6, nu=0.4995, rho=1100)])
+    top = node_dofs(top_nodes, [1])                      # y dofs of the top face
+    fixed = np.concatenate([top, node_dofs(x0_nodes, [0]), node_dofs(y0_nodes, [1]), ...])
+    solver = StaticSolver(model, fixed, NewtonOptions(modified=True))
+    values = np.where(np.isin(fixed, top), -1e-5, 0.0)  # v = -10 um on top, 0 elsewhere
+    state, info = solver.solve(SolidState.zeros(model.n_nodes), values)
+    force = reaction_force(model, state, top)             # N
+    cavity = FacetSet.from_quads(model, interface_quads)
+    volume = enclosed_volume(model, state, cavity, axis=0)  # m^3
+"""
+
+from .linalg import LinearSolver, pardiso_available
+from .loads import DeadTraction, FacetSet, FollowerPressure, Loads
+from .materials import Material, NeoHookean, SaintVenantKirchhoff
+from .model import SolidModel, node_dofs
+from . import outputs as _outputs
+from .outputs import *  # noqa: F403 - the output functions, listed in outputs.__all__
+from .solvers import DynamicOptions, DynamicSolver, NewtonOptions, SolveInfo, StaticSolver
+from .state import SolidState
+
+__all__ = [
+    "Material",
+    "SaintVenantKirchhoff",
+    "NeoHookean",
+    "SolidModel",
+    "node_dofs",
+    "FacetSet",
+    "DeadTraction",
+    "FollowerPressure",
+    "Loads",
+    "SolidState",
+    "NewtonOptions",
+    "DynamicOptions",
+    "SolveInfo",
+    "StaticSolver",
+    "DynamicSolver",
+    "LinearSolver",
+    "pardiso_available",
+    *_outputs.__all__,
+]

@@ -1,0 +1,233 @@
+"""Fixed sparsity patterns for a dof partition and the sparse direct solvers.
+
+The pattern of ``K_ff`` (free-free, upper triangle when symmetric) and of
+``K_fD`` (free rows, prescribed columns) is computed once from the element dof
+map; element matrices are scattered into it with a precomputed position map and
+``np.bincount``. The pattern never changes (explicit zeros are kept), so the
+symbolic factorization of PARDISO is reused for every refactorization.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+__all__ = ["DofPattern", "LinearSolver", "pardiso_available"]
+
+log = logging.getLogger(__name__)
+
+try:  # pragma: no cover - import guard
+    import pypardiso as _pypardiso
+
+    _HAVE_PARDISO = True
+except Exception:  # noqa: BLE001 - any failure to import means: fall back
+    _pypardiso = None
+    _HAVE_PARDISO = False
+
+
+def _new_pardiso(mtype: int):
+    """A PyPardisoSolver; the mkl_rt path found by the first one is reused (pypardiso globs sys.prefix
+    for it on every construction otherwise, ~2 s)."""
+    ps = _pypardiso.PyPardisoSolver(mtype=mtype)
+    os.environ.setdefault("PYPARDISO_MKL_RT", ps.libmkl._name)
+    return ps
+
+
+def pardiso_available() -> bool:
+    """True when pypardiso (MKL PARDISO) can be used."""
+    return _HAVE_PARDISO
+
+
+def _sorted_unique(keys: np.ndarray) -> np.ndarray:
+    """Sorted unique values by sort + diff (much faster than numpy 2's hash-based unique here)."""
+    k = np.sort(keys)
+    if len(k) == 0:
+        return k
+    return k[np.concatenate(([True], k[1:] != k[:-1]))]
+
+
+class _Block:
+    """CSR pattern of one block given by sorted unique keys ``row * ncols + col``."""
+
+    def __init__(self, keys: np.ndarray, nrows: int, ncols: int) -> None:
+        self.keys = keys
+        self.nrows, self.ncols = nrows, ncols
+        rows = keys // ncols
+        self.indices = (keys % ncols).astype(np.int32)
+        self.indptr = np.searchsorted(rows, np.arange(nrows + 1)).astype(np.int32)
+
+    @property
+    def nnz(self) -> int:
+        return len(self.keys)
+
+    def locate(self, keys: np.ndarray) -> np.ndarray:
+        pos = np.searchsorted(self.keys, keys)
+        pos = np.minimum(pos, max(self.nnz - 1, 0))
+        if self.nnz == 0 or not np.array_equal(self.keys[pos], keys):
+            raise ValueError("entries outside the fixed sparsity pattern")
+        return pos
+
+    def matrix(self, data: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.nrows, self.ncols))
+
+
+class _Scatter:
+    """Precomputed map from a stack of small dense matrices to block data arrays."""
+
+    def __init__(self, sel_ff, pos_ff, sel_fd, pos_fd, nnz_ff, nnz_fd):
+        self.sel_ff, self.pos_ff, self.sel_fd, self.pos_fd = sel_ff, pos_ff, sel_fd, pos_fd
+        self.nnz_ff, self.nnz_fd = nnz_ff, nnz_fd
+
+    def __call__(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v = values.reshape(-1)
+        ff = np.bincount(self.pos_ff, weights=v[self.sel_ff], minlength=self.nnz_ff)
+        fd = np.bincount(self.pos_fd, weights=v[self.sel_fd], minlength=self.nnz_fd)
+        return ff, fd
+
+
+class DofPattern:
+    """Free/prescribed partition of the dofs and the fixed patterns of K_ff and K_fD.
+
+    Parameters
+    ----------
+    edofs : (M, n) int
+        Dofs of each element.
+    ndof : int
+        Number of dofs.
+    fixed_dofs : (d,) int
+        Prescribed dofs (unique).
+    symmetric : bool
+        Store the upper triangle of K_ff only.
+    """
+
+    def __init__(self, edofs: np.ndarray, ndof: int, fixed_dofs: np.ndarray, symmetric: bool = True) -> None:
+        fixed = np.unique(np.asarray(fixed_dofs, dtype=np.int64))
+        if len(fixed) != len(np.asarray(fixed_dofs).ravel()):
+            raise ValueError("fixed_dofs contains duplicates")
+        if len(fixed) and (fixed[0] < 0 or fixed[-1] >= ndof):
+            raise ValueError(f"fixed_dofs must lie in 0..{ndof - 1}")
+        self.ndof = ndof
+        self.symmetric = symmetric
+        self.fixed = np.asarray(fixed_dofs, dtype=np.int64).ravel()  # user order
+        mask = np.zeros(ndof, bool)
+        mask[self.fixed] = True
+        self.free = np.flatnonzero(~mask)
+        self.nf, self.nd = len(self.free), len(self.fixed)
+        self.fmap = np.full(ndof, -1, np.int64)
+        self.fmap[self.free] = np.arange(self.nf)
+        self.dmap = np.full(ndof, -1, np.int64)
+        self.dmap[self.fixed] = np.arange(self.nd)
+        t0 = time.perf_counter()
+        kff, kfd = self._keys(edofs)
+        self.ff = _Block(_sorted_unique(kff[kff >= 0]), self.nf, self.nf)
+        self.fd = _Block(_sorted_unique(kfd[kfd >= 0]), self.nf, self.nd)
+        self.element_scatter = self.scatter_for(edofs, kff, kfd)
+        self._cache: dict[int, _Scatter] = {}
+        log.info("DofPattern: %d free, %d prescribed dofs, nnz(K_ff)=%d, %.2f s",
+                 self.nf, self.nd, self.ff.nnz, time.perf_counter() - t0)
+
+    def _keys(self, dofs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = dofs.shape[1]
+        r = np.broadcast_to(dofs[:, :, None], (len(dofs), n, n)).ravel()
+        c = np.broadcast_to(dofs[:, None, :], (len(dofs), n, n)).ravel()
+        rf, cf, cd = self.fmap[r], self.fmap[c], self.dmap[c]
+        okff = (rf >= 0) & (cf >= 0)
+        if self.symmetric:
+            okff &= rf <= cf
+        kff = np.where(okff, rf * self.nf + cf, -1)
+        kfd = np.where((rf >= 0) & (cd >= 0), rf * max(self.nd, 1) + cd, -1)
+        return kff, kfd
+
+    def scatter_for(self, dofs: np.ndarray, kff=None, kfd=None) -> _Scatter:
+        """Scatter map for a stack of dense matrices over ``dofs`` (m, n) (entries must be in the pattern)."""
+        if kff is None:
+            kff, kfd = self._keys(dofs)
+        sel_ff = np.flatnonzero(kff >= 0)
+        sel_fd = np.flatnonzero(kfd >= 0)
+        return _Scatter(sel_ff, self.ff.locate(kff[sel_ff]), sel_fd, self.fd.locate(kfd[sel_fd]),
+                        self.ff.nnz, self.fd.nnz)
+
+    def cached_scatter(self, key: object, dofs: np.ndarray) -> _Scatter:
+        """Scatter map cached under ``id(key)`` (e.g. a facet set)."""
+        k = id(key)
+        if k not in self._cache:
+            self._cache[k] = (key, self.scatter_for(dofs))
+        return self._cache[k][1]
+
+
+class LinearSolver:
+    """Sparse direct solver for K_ff with a reused symbolic factorization.
+
+    Backends: ``"pardiso"`` (MKL PARDISO via pypardiso; mtype -2 symmetric
+    indefinite on the upper triangle, or 11 real unsymmetric), ``"scipy"``
+    (SuperLU ``splu``), ``"auto"`` (pardiso if importable).
+    """
+
+    def __init__(self, symmetric: bool = True, backend: str = "auto") -> None:
+        if backend not in ("auto", "pardiso", "scipy"):
+            raise ValueError(f"linear solver backend = {backend!r}; valid: 'auto', 'pardiso', 'scipy'")
+        if backend == "pardiso" and not _HAVE_PARDISO:
+            raise ValueError("linear solver backend 'pardiso' requested but pypardiso is not importable")
+        self.backend = "pardiso" if (backend in ("auto", "pardiso") and _HAVE_PARDISO) else "scipy"
+        self.symmetric = symmetric
+        self._ps = None
+        self._analysed_for = None
+        self._A = None
+        self._lu = None
+        self.t_factor = 0.0
+        self.t_solve = 0.0
+        self.n_factor = 0
+
+    @property
+    def factorized(self) -> bool:
+        return self._A is not None
+
+    def factorize(self, A: sp.csr_matrix) -> None:
+        """Numerical factorization of ``A`` (upper triangle if symmetric); analysis only on the first call
+        or when the pattern object changes."""
+        t0 = time.perf_counter()
+        self._A = A
+        if self.backend == "pardiso":
+            if self._ps is None:
+                self._ps = _new_pardiso(-2 if self.symmetric else 11)
+            b = np.zeros((A.shape[0], 1))
+            old = self._analysed_for
+            if old is None or not (
+                (old[0] is A.indptr and old[1] is A.indices)
+                or (np.array_equal(old[0], A.indptr) and np.array_equal(old[1], A.indices))
+            ):
+                self._ps.set_phase(11)  # symbolic analysis (ordering), once per pattern
+                self._ps._call_pardiso(A, b)
+                self._analysed_for = (A.indptr, A.indices)
+            self._ps.set_phase(22)
+            self._ps._call_pardiso(A, b)
+        else:
+            full = A + sp.triu(A, k=1).T if self.symmetric else A
+            self._lu = spla.splu(full.tocsc())
+        self.n_factor += 1
+        self.t_factor += time.perf_counter() - t0
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """Solve with the stored factorization."""
+        if self._A is None:
+            raise RuntimeError("solve() before factorize()")
+        t0 = time.perf_counter()
+        if self.backend == "pardiso":
+            self._ps.set_phase(33)
+            x = self._ps._call_pardiso(self._A, np.asfortranarray(b.reshape(-1, 1))).ravel()
+        else:
+            x = self._lu.solve(b)
+        self.t_solve += time.perf_counter() - t0
+        return x
+
+    def release(self) -> None:
+        """Free the factorization memory."""
+        if self._ps is not None:
+            self._ps.free_memory(everything=True)
+            self._analysed_for = None
+        self._A = self._lu = None

@@ -1,0 +1,207 @@
+"""Boundary facet sets and loads: nodal forces, dead tractions, follower pressure.
+
+Facets are bilinear quadrilaterals (faces of the hexes) integrated with 2x2
+Gauss points. A :class:`FacetSet` stores each facet's nodes in the order of the
+owning hex's face, so that ``x_xi x x_eta`` is the outward normal of the solid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from .model import HEX_FACES, SolidModel
+
+__all__ = ["FacetSet", "DeadTraction", "FollowerPressure", "Loads", "facet_nodal_values"]
+
+_G = 1.0 / np.sqrt(3.0)
+_QUAD_XI = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
+_GP2 = np.array([[a, b] for b in (-_G, _G) for a in (-_G, _G)])
+QN = np.prod(1 + _GP2[:, None, :] * _QUAD_XI[None], axis=2) / 4  # (4g, 4a)
+QdN = np.stack(
+    [_QUAD_XI[None, :, 0] * (1 + _GP2[:, None, 1] * _QUAD_XI[None, :, 1]) / 4,
+     _QUAD_XI[None, :, 1] * (1 + _GP2[:, None, 0] * _QUAD_XI[None, :, 0]) / 4],
+    axis=2,
+)  # (4g, 4a, 2)
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) with ``skew(a) @ b = a x b``."""
+    W = np.zeros(a.shape + (3,))
+    W[..., 0, 1], W[..., 0, 2] = -a[..., 2], a[..., 1]
+    W[..., 1, 0], W[..., 1, 2] = a[..., 2], -a[..., 0]
+    W[..., 2, 0], W[..., 2, 1] = -a[..., 1], a[..., 0]
+    return W
+
+
+@dataclass(frozen=True, eq=False)
+class FacetSet:
+    """Boundary quads of a model, oriented outward from the solid.
+
+    Build with :meth:`from_quads`. ``nodes`` (K, 4) node ids in the owning
+    hex's face order, ``element`` (K,) owning hex, ``dofs`` (K, 12).
+    """
+
+    nodes: np.ndarray
+    element: np.ndarray
+    dofs: np.ndarray
+    area_matrix: np.ndarray  #: (K, 4, 4) reference ``int N_a N_b dA``, m^2
+
+    @classmethod
+    def from_quads(cls, model: SolidModel, quads: np.ndarray) -> "FacetSet":
+        """Match (K, 4) node-id quads (any order/orientation) to faces of the model's hexes."""
+        quads = np.asarray(quads, dtype=np.int64)
+        if quads.ndim != 2 or quads.shape[1] != 4:
+            raise ValueError(f"facets must be (K, 4) node ids, got {quads.shape}")
+        faces = model.hexes[:, HEX_FACES].reshape(-1, 4)  # (6M, 4) outward-ordered
+        lookup = {tuple(k): i for i, k in enumerate(np.sort(faces, axis=1).tolist())}
+        try:
+            idx = np.array([lookup[tuple(k)] for k in np.sort(quads, axis=1).tolist()], dtype=np.int64)
+        except KeyError as exc:
+            raise ValueError(f"facet with nodes {exc.args[0]} is not a face of any hex") from None
+        nodes = faces[idx]
+        X = model.points[nodes]
+        a = _area_vectors(X)  # (K, g, 3)
+        dA = np.linalg.norm(a, axis=2)
+        area_matrix = np.einsum("kg,ga,gb->kab", dA, QN, QN)
+        dofs = (3 * nodes[:, :, None] + np.arange(3)).reshape(-1, 12)
+        return cls(nodes, idx // 6, dofs, area_matrix)
+
+    @property
+    def n_facets(self) -> int:
+        return len(self.nodes)
+
+    def unique_nodes(self) -> np.ndarray:
+        """Sorted node ids of the set."""
+        return np.unique(self.nodes)
+
+    def area_vectors(self, points: np.ndarray) -> np.ndarray:
+        """``x_xi x x_eta`` at the Gauss points for coordinates ``points`` (N, 3): (K, 4, 3), m^2."""
+        return _area_vectors(points[self.nodes])
+
+    def areas(self, points: np.ndarray) -> np.ndarray:
+        """Facet areas (K,), m^2."""
+        return np.linalg.norm(self.area_vectors(points), axis=2).sum(axis=1)
+
+
+def _area_vectors(X: np.ndarray) -> np.ndarray:
+    t = np.einsum("gad,kai->kgdi", QdN, X)  # (K, g, 2, 3) tangents
+    return np.cross(t[:, :, 0], t[:, :, 1])
+
+
+def facet_nodal_values(facets: FacetSet, values: np.ndarray, per: str, width: int) -> np.ndarray:
+    """Values at the facets' nodes, (K, 4, width): ``per='facet'`` (K, width) constant per facet,
+    ``per='node'`` (N, width) global nodal field."""
+    v = np.asarray(values, dtype=np.float64)
+    if width == 1 and v.ndim == 1:
+        v = v[:, None]
+    if per == "facet":
+        if v.shape != (facets.n_facets, width):
+            raise ValueError(f"per-facet values must be ({facets.n_facets}, {width}), got {v.shape}")
+        return np.broadcast_to(v[:, None, :], (facets.n_facets, 4, width))
+    if per == "node":
+        if v.ndim != 2 or v.shape[1] != width or v.shape[0] <= facets.nodes.max():
+            raise ValueError(f"per-node values must be (N, {width}) over all model nodes, got {v.shape}")
+        return v[facets.nodes]
+    raise ValueError(f"per = {per!r}; valid: 'facet', 'node'")
+
+
+@dataclass(frozen=True, eq=False)
+class DeadTraction:
+    """Traction fixed in the reference configuration (force per reference area, Pa).
+
+    ``values``: (K, 3) per facet (``per='facet'``) or (N, 3) per node
+    (``per='node'``, bilinear interpolation); lumped consistently on the
+    reference facets.
+    """
+
+    facets: FacetSet
+    values: np.ndarray
+    per: Literal["facet", "node"] = "facet"
+    _nodal: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_nodal", facet_nodal_values(self.facets, self.values, self.per, 3))
+
+    def force(self) -> np.ndarray:
+        """Consistent facet nodal forces (K, 4, 3), N."""
+        return np.einsum("kab,kbi->kai", self.facets.area_matrix, self._nodal)
+
+
+@dataclass(frozen=True, eq=False)
+class FollowerPressure:
+    """Pressure ``p`` (Pa) acting on the current facets: traction ``-p n`` (n outward from the solid).
+
+    ``values``: (K,) per facet or (N,) per node (bilinear interpolation).
+    """
+
+    facets: FacetSet
+    values: np.ndarray
+    per: Literal["facet", "node"] = "facet"
+    _nodal: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_nodal", facet_nodal_values(self.facets, self.values, self.per, 1)[..., 0])
+
+    def force_and_stiffness(self, x: np.ndarray, tangent: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Facet nodal forces (K, 4, 3), N, and load stiffness ``-d f / d x`` (K, 12, 12), N/m.
+
+        ``x`` (N, 3) current coordinates. The load stiffness is the one to add to
+        the tangent ``K = d(f_int - f_ext)/du``.
+        """
+        xe = x[self.facets.nodes]  # (K, 4, 3)
+        t = np.einsum("gad,kai->kgdi", QdN, xe)
+        n = np.cross(t[:, :, 0], t[:, :, 1])  # (K, g, 3)
+        pg = self._nodal @ QN.T  # (K, g)
+        f = -np.einsum("kg,ga,kgi->kai", pg, QN, n)
+        if not tangent:
+            return f, None
+        # d n / d x_b = dN_b/dxi (-skew(x_eta)) + dN_b/deta skew(x_xi)
+        Wxi, Weta = _skew(t[:, :, 0]), _skew(t[:, :, 1])
+        dn = (np.einsum("gb,kgij->kgibj", QdN[:, :, 0], -Weta) +
+              np.einsum("gb,kgij->kgibj", QdN[:, :, 1], Wxi))  # (K, g, 3i, 4b, 3j)
+        K = np.einsum("kg,ga,kgibj->kaibj", pg, QN, dn)
+        return f, K.reshape(-1, 12, 12)
+
+
+@dataclass(frozen=True, eq=False)
+class Loads:
+    """External loads.
+
+    Parameters
+    ----------
+    nodal_forces : (N, 3) float, optional
+        Dead nodal forces, N.
+    tractions : tuple of DeadTraction
+    pressures : tuple of FollowerPressure
+    """
+
+    nodal_forces: np.ndarray | None = None
+    tractions: tuple[DeadTraction, ...] = ()
+    pressures: tuple[FollowerPressure, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tractions", tuple(self.tractions))
+        object.__setattr__(self, "pressures", tuple(self.pressures))
+
+    def external_force(
+        self, ndof: int, x: np.ndarray, tangent: bool
+    ) -> tuple[np.ndarray, list[tuple[FacetSet, np.ndarray]]]:
+        """Global external force (ndof,), N, and the follower load stiffness blocks per facet set."""
+        f = np.zeros(ndof)
+        if self.nodal_forces is not None:
+            nf = np.asarray(self.nodal_forces, dtype=np.float64)
+            if nf.size != ndof:
+                raise ValueError(f"nodal_forces must be (N, 3) with N = {ndof // 3}")
+            f += nf.ravel()
+        for tr in self.tractions:
+            f += np.bincount(tr.facets.dofs.ravel(), weights=tr.force().ravel(), minlength=ndof)
+        blocks = []
+        for pr in self.pressures:
+            fp, Kp = pr.force_and_stiffness(x, tangent)
+            f += np.bincount(pr.facets.dofs.ravel(), weights=fp.ravel(), minlength=ndof)
+            if tangent:
+                blocks.append((pr.facets, Kp))
+        return f, blocks

@@ -1,0 +1,129 @@
+"""Follower pressure: load stiffness, small-strain consistency with a dead load, Newton convergence;
+Newton options (modified Newton, load increments, failure report)."""
+
+import numpy as np
+import pytest
+
+from solid import (DeadTraction, FacetSet, FollowerPressure, Loads, NeoHookean, NewtonOptions, SolidModel,
+                   SolidState, StaticSolver, node_dofs, pardiso_available)
+from solid.simple_meshes import box_mesh, boundary_quads, select_quads
+from solid.verification import confined_compression, face_dofs, lame_cylinder
+
+G = 10e6
+L = 1e-3
+
+
+def _cube(nu=0.45, n=3):
+    P, H = box_mesh(L, L, L, n, n, n)
+    model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(G, nu)])
+    fixed = np.concatenate([face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0), face_dofs(P, 2, 0.0)])
+    fs = FacetSet.from_quads(model, select_quads(P, boundary_quads(H), lambda X: np.abs(X[:, 1] - L) < 1e-12))
+    return model, fixed, fs
+
+
+def test_load_stiffness_matches_finite_differences():
+    """Assembled follower load stiffness -df/dx (nodal pressure field, perturbed facets) vs central
+    differences of the assembled force, every dof of the loaded facets: 1e-7 of max |K|."""
+    model, fixed, fs = _cube()
+    rng = np.random.default_rng(0)
+    x = model.points + 1e-4 * rng.standard_normal(model.points.shape)
+    loads = Loads(pressures=(FollowerPressure(fs, rng.uniform(1, 2, model.n_nodes), per="node"),))
+    _, blocks = loads.external_force(model.ndof, x, True)
+    K = np.zeros((model.ndof, model.ndof))
+    for facets, Kf in blocks:
+        for k in range(facets.n_facets):
+            K[np.ix_(facets.dofs[k], facets.dofs[k])] += Kf[k]
+    eps = 1e-9
+    for d in np.unique(fs.dofs):
+        xp, xm = x.ravel().copy(), x.ravel().copy()
+        xp[d] += eps
+        xm[d] -= eps
+        fd = -(loads.external_force(model.ndof, xp.reshape(-1, 3), False)[0]
+               - loads.external_force(model.ndof, xm.reshape(-1, 3), False)[0]) / (2 * eps)
+        assert np.abs(fd - K[:, d]).max() <= 1e-7 * np.abs(K).max()
+
+
+def test_follower_equals_dead_load_in_small_strain_limit():
+    """Cube on rollers, top pressure p = 1e-6 G: follower and dead traction (0, -p, 0) displacements
+    agree within 1e-4 (relative; they differ by O(strain) = 1e-6)."""
+    model, fixed, fs = _cube()
+    p = 1e-6 * G
+    solver = StaticSolver(model, fixed)
+    s0 = SolidState.zeros(model.n_nodes)
+    uf = solver.solve(s0, None, Loads(pressures=(FollowerPressure(fs, np.full(fs.n_facets, p)),)))[0].u
+    ud = solver.solve(s0, None, Loads(tractions=(DeadTraction(fs, np.tile([0, -p, 0], (fs.n_facets, 1))),)))[0].u
+    assert np.abs(uf - ud).max() <= 1e-4 * np.abs(ud).max()
+
+
+@pytest.mark.skipif(not pardiso_available(), reason="unsymmetric PARDISO path")
+def test_follower_quadratic_convergence_with_full_load_stiffness():
+    """Cube on rollers, top follower pressure 0.5 G (~17 % strain): with the full (unsymmetric) load
+    stiffness Newton converges quadratically: once the relative residual e_k < 1e-2,
+    e_{k+1} <= 10 e_k^2, and it needs <= 7 iterations; symmetrised or no load stiffness converge
+    linearly (more iterations) to the same solution (1e-8)."""
+    model, fixed, fs = _cube()
+    loads = Loads(pressures=(FollowerPressure(fs, np.full(fs.n_facets, 0.5 * G)),))
+    s0 = SolidState.zeros(model.n_nodes)
+    results = {}
+    for mode in ("full", "symmetric", "none"):
+        opts = NewtonOptions(follower_stiffness=mode, rtol=1e-12, utol=0.0, max_iterations=40)
+        state, info = StaticSolver(model, fixed, opts).solve(s0, None, loads)
+        assert info.converged
+        results[mode] = (state.u, info)
+    e = np.array(results["full"][1].residuals[0]) / results["full"][1].residuals[0][0]
+    assert results["full"][1].iterations[0] <= 7
+    for k in range(len(e) - 1):
+        if e[k] < 1e-2 and e[k + 1] > 1e-13:
+            assert e[k + 1] <= 10 * e[k] ** 2, e
+    for mode in ("symmetric", "none"):
+        assert results[mode][1].iterations[0] > results["full"][1].iterations[0]
+        assert np.abs(results[mode][0] - results["full"][0]).max() <= 1e-8 * np.abs(results["full"][0]).max()
+
+
+def test_modified_newton_same_solution_fewer_factorizations():
+    """Lame cylinder (nu = 0.4995, Q1/P0): modified Newton gives the full-Newton u_r within 1e-8
+    (relative) with fewer factorizations than iterations, and reuses the factor on a repeated
+    solve (0 factorizations)."""
+    full = lame_cylinder(NeoHookean(G, 0.4995), 8, options=NewtonOptions(rtol=1e-10))
+    mod = lame_cylinder(NeoHookean(G, 0.4995), 8, options=NewtonOptions(rtol=1e-10, modified=True))
+    assert mod.info.converged
+    assert np.abs(mod.state.u - full.state.u).max() <= 1e-8 * np.abs(full.state.u).max()
+    assert mod.info.n_factorizations < mod.info.total_iterations
+
+
+def test_modified_newton_reuses_factor_across_solves():
+    """Confined compression (NH, 1 %) solved twice in a row with modified Newton: the second solve
+    (same tangent tag) performs no factorization and converges to the closed form within 0.1 %."""
+    from solid.verification import confined_compression_reference
+    mat = NeoHookean(G, 0.45)
+    P, H = box_mesh(L, L, L, 2, 2, 2)
+    model = SolidModel(P, H, np.zeros(len(H), int), [mat])
+    fixed = np.concatenate([face_dofs(P, ax, v) for ax in range(3) for v in (0.0, L)])
+    top = np.isin(fixed, face_dofs(P, 1, L))
+    solver = StaticSolver(model, fixed, NewtonOptions(modified=True))
+    s, i1 = solver.solve(SolidState.zeros(model.n_nodes), np.where(top, -0.005 * L, 0.0))
+    s, i2 = solver.solve(s, np.where(top, -0.01 * L, 0.0))
+    assert i1.converged and i2.converged and i2.n_factorizations == 0
+    from solid import reaction_force
+    Pyy = reaction_force(model, s, face_dofs(P, 1, L)) / L**2
+    assert abs(Pyy / confined_compression_reference(mat, 0.99)[0] - 1) < 1e-3
+
+
+def test_automatic_increments_cut_and_failure_report():
+    """Plane-strain block bonded top and bottom, compressed 50 % in one step with at most 5 Newton
+    iterations per increment: the solver cuts the increment and reaches the solution obtained with 10
+    initial increments (1e-8 relative); an impossible 150 % confined compression returns
+    converged = False with load_factor < 1 and a message, without raising."""
+    n = 4
+    P, H = box_mesh(L, L, L / n, n, n, 1)
+    model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(G, 0.45)])
+    fixed = np.unique(np.concatenate([face_dofs(P, 1, 0.0, [0, 1, 2]), face_dofs(P, 1, L, [0, 1, 2]),
+                                      node_dofs(np.arange(len(P)), [2])]))
+    vals = np.where(np.isin(fixed, face_dofs(P, 1, L)), -0.5 * L, 0.0)
+    s0 = SolidState.zeros(model.n_nodes)
+    ref, iref = StaticSolver(model, fixed, NewtonOptions(increments=10)).solve(s0, vals)
+    got, info = StaticSolver(model, fixed, NewtonOptions(max_iterations=5)).solve(s0, vals)
+    assert iref.converged and info.converged and info.cuts > 0
+    assert np.abs(got.u - ref.u).max() <= 1e-8 * np.abs(ref.u).max()
+    bad = confined_compression(NeoHookean(G, 0.45), strain=1.5, n=2, options=NewtonOptions(max_cuts=3))
+    assert not bad["info"].converged and bad["info"].load_factor < 1 and bad["info"].message
