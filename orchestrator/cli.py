@@ -70,6 +70,47 @@ def cmd_solid(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scene_or_case(args: argparse.Namespace):
+    """``macfsi run`` takes a scene file or a case directory made by ``macfsi case``."""
+    target: Path = args.scene
+    if target.is_dir():
+        scene_file = target / "scene.toml"
+        if not scene_file.exists():
+            raise SceneError(f"{target} is a directory without scene.toml (make one with macfsi case)")
+        return load_scene(scene_file, args.overrides), args.out or target
+    if args.out is None:
+        raise SceneError("--out DIR is required when running a scene file")
+    return load_scene(target, args.overrides), args.out
+
+
+def cmd_case(args: argparse.Namespace) -> int:
+    from .fsi import write_case_dir
+
+    scene = load_scene(args.scene, args.overrides)
+    path = write_case_dir(scene, args.out)
+    print(f"case written to {args.out}; run it with: bash {path}  (or macfsi run {args.out})")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .fsi import RunFailed, run_coupled
+
+    scene, out = _scene_or_case(args)
+    try:
+        result = run_coupled(scene, out, resume=args.resume, progress=not args.quiet)
+    except RunFailed as exc:
+        print(f"macfsi: run failed: {exc}", file=sys.stderr)
+        return 1
+    s = result.summary
+    print(f"Sigma = {s['efficiency']:.4f}  (energy dissipated {s['energy_dissipated']:.4g} J/m^3 of "
+          f"{s['energy_input']:.4g} J/m^3 put in; {s['mean_coupling_iterations']:.2f} coupling "
+          f"iterations per step; {s['wall_time_s']:.0f} s)")
+    print(f"hysteresis loop: {out / 'hysteresis.png'}\nsummary: {out / 'summary.json'}\n"
+          f"history: {result.history_path}\nParaView: {out / 'fluid' / 'case.foam'} and "
+          f"{out / 'solid.pvd'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="macfsi", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -87,6 +128,18 @@ def build_parser() -> argparse.ArgumentParser:
     _scene_args(p)
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.set_defaults(func=cmd_mesh)
+
+    p = sub.add_parser("case", help="write a case directory (scene, fluid case, meshes, run.sh)")
+    _scene_args(p)
+    p.add_argument("--out", type=Path, required=True, help="case directory")
+    p.set_defaults(func=cmd_case)
+
+    p = sub.add_parser("run", help="the coupled FSI run of a scene file or a case directory")
+    _scene_args(p)
+    p.add_argument("--out", type=Path, help="output directory (default: the case directory)")
+    p.add_argument("--resume", action="store_true", help="continue from the last accepted step")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("solid", help="the dry cell (no fluid) through the reference load cycle")
     _scene_args(p)

@@ -1,0 +1,313 @@
+"""The coupled FSI run: time loop, Picard iterations, checkpoints, outputs.
+
+Per time step t_n -> t_n+1 the interface fixed point ``x = H(x)`` is iterated, with ``x``
+the displacement of the solid's interface nodes (m):
+
+1. the fluid runs one step from t_n with its wall at ``x`` (OpenFOAM reads the wall
+   motion from ``fluid/<t_n>/pointDisplacement``);
+2. the wall pressure and shear stress it writes (``fluid/postProcessing/...`` raw files)
+   become nodal forces on the solid's interface nodes (N, on the deformed wall);
+3. the solid solves t_n+1 under those forces and the prescribed top displacement;
+4. its interface displacement is ``H(x)``; the accelerator proposes the next ``x``.
+
+After convergence the step is accepted: the fluid's t_n+1 becomes its restart time, the
+solid state, the quasi-Newton history and the history row go to disk (``checkpoint/``),
+so a killed run resumes from the last accepted step.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from foam_case.case import CaseConfig, write_case
+from foam_case.errors import FoamError
+from foam_case.mesh import HexMesh
+from foam_case.runner import FoamRunner, StepResult
+from foam_case.units import FluidProperties
+from solid import Loads, SolidState
+
+from .coupling import (CouplingDivergence, CouplingOptions, make_accelerator, predict,
+                       solve_step)
+from .history import HISTORY_FILE, History
+from .mesh import CellMeshes, build_meshes
+from .pi_groups import pi_groups
+from .post import HYSTERESIS_FILE, cycle_figures, plot_hysteresis, write_summary
+from .scene import Scene, write_scene
+from .solid_cell import SolidCell
+from .vtk_series import VtuSeries
+
+log = logging.getLogger(__name__)
+
+RUN_COLUMNS = ("step", "t", "omega_t", "top_displacement", "strain", "stress_avg", "p_center",
+               "v_exit", "exit_flow_rate", "cavity_volume", "closure_mid", "closure_exit",
+               "strain_energy", "j_min_matrix", "j_max_matrix", "newton_iterations",
+               "coupling_iterations", "coupling_residual", "wall_time_s")
+FLUID_DIR = "fluid"
+CHECKPOINT_DIR = "checkpoint"
+#: Side-wall closure (fraction of the half gap) at which the run stops: contact is not modelled.
+CLOSURE_LIMIT = 0.95
+
+
+class RunFailed(RuntimeError):
+    """A coupled run stopped; the message says what happened, when, and where the logs are."""
+
+
+@dataclass
+class Timers:
+    fluid: float = 0.0
+    solid: float = 0.0
+    total: float = 0.0
+
+    def other(self) -> float:
+        return self.total - self.fluid - self.solid
+
+
+@dataclass
+class RunResult:
+    out: Path
+    summary: dict
+    history_path: Path
+    timers: Timers = field(default_factory=Timers)
+
+
+def coupling_options(scene: Scene) -> CouplingOptions:
+    c = scene.coupling
+    return CouplingOptions(method=c.method, tolerance=c.tolerance, max_iterations=c.max_iterations,
+                           relaxation=c.relaxation)
+
+
+class CoupledRun:
+    """One coupled run in directory ``out`` (created, or resumed)."""
+
+    def __init__(self, scene: Scene, out: str | Path, resume: bool = False):
+        self.scene = scene
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.meshes: CellMeshes = build_meshes(scene.geometry, scene.numerics.mesh)
+        self.cell = SolidCell(scene, self.meshes)
+        self.options = coupling_options(scene)
+        self.accelerator = make_accelerator(self.options)
+        self.timers = Timers()
+        m = self.meshes
+        self.iface = m.solid_interface_nodes
+        fluid_config = CaseConfig(fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
+                                  dt=scene.time_step)
+        hexmesh = HexMesh(m.fluid.points, m.fluid.cells, m.fluid.patches)
+        ckpt = self.out / CHECKPOINT_DIR
+        resuming = resume and (ckpt / "step.json").exists()
+        if resuming:
+            self.runner = FoamRunner.attach(self.out / FLUID_DIR, hexmesh, fluid_config)
+        else:
+            write_scene(scene, self.out / "scene.toml")
+            case = write_case(self.out / FLUID_DIR, hexmesh, fluid_config, overwrite=True)
+            self.runner = FoamRunner(case)
+        # Fluid wall points (runner order) -> position in the solid's interface node list.
+        pos = {int(f): i for i, f in enumerate(m.fluid_wall_nodes)}
+        self.wall_to_iface = np.array([pos[int(p)] for p in self.runner.wall_point_ids])
+        self.history = History(self.out / HISTORY_FILE, RUN_COLUMNS, resume=resuming)
+        self.series = VtuSeries(self.out, "solid", m.solid.points, m.solid.hexes,
+                                {"region": m.solid.region})
+        if resuming:
+            self._load_checkpoint()
+        else:
+            self.step = 0
+            self.state = self.cell.initial_state()
+            self.loads = Loads()
+            self.previous = [np.zeros((len(self.iface), 3))]
+            self._record(self.state, self.loads, None, 0, [0.0], 0, 0.0)
+            self._save_checkpoint()
+
+    # ------------------------------------------------------------------ checkpoint
+    def _save_checkpoint(self) -> None:
+        """Everything needed to continue after this accepted step, written atomically."""
+        ckpt = self.out / CHECKPOINT_DIR
+        ckpt.mkdir(exist_ok=True)
+        arrays = {"u": self.state.u, "v": self.state.v, "a": self.state.a,
+                  "forces": self._forces_array(self.loads),
+                  "previous": np.array(self.previous[-3:])}
+        arrays |= {f"qn_{k}": v for k, v in self.accelerator.state().items()}
+        tmp = ckpt / "state.tmp.npz"
+        np.savez(tmp, **arrays)
+        os.replace(tmp, ckpt / "state.npz")
+        meta = {"step": self.step, "t": self.state.t, "fluid_time": self.runner.time,
+                "fluid_time_name": self.runner.time_name}
+        (ckpt / "step.tmp").write_text(json.dumps(meta))
+        os.replace(ckpt / "step.tmp", ckpt / "step.json")
+
+    def _load_checkpoint(self) -> None:
+        ckpt = self.out / CHECKPOINT_DIR
+        meta = json.loads((ckpt / "step.json").read_text())
+        data = np.load(ckpt / "state.npz")
+        self.step = int(meta["step"])
+        self.state = SolidState(data["u"], data["v"], data["a"], float(meta["t"]))
+        forces = data["forces"]
+        self.loads = Loads(nodal_forces=forces) if forces.size else Loads()
+        self.previous = list(data["previous"])
+        self.accelerator.load_state({k[3:]: data[k] for k in data.files if k.startswith("qn_")})
+        self.runner.resume(meta["fluid_time_name"], self.step)
+        # Rows after the checkpoint (a kill between row and checkpoint) are redone.
+        self.history.truncate(self.step + 1)
+        log.info("resuming at step %d (t = %.6g s)", self.step, self.state.t)
+
+    @staticmethod
+    def _forces_array(loads: Loads) -> np.ndarray:
+        return np.zeros(0) if loads.nodal_forces is None else np.asarray(loads.nodal_forces)
+
+    # ------------------------------------------------------------------ one step
+    def _interface_forces(self, fluid: StepResult) -> Loads:
+        forces = np.zeros((self.cell.model.n_nodes, 3))
+        forces[self.iface[self.wall_to_iface]] = fluid.point_force
+        return Loads(nodal_forces=forces)
+
+    def _advance(self) -> None:
+        start = time.perf_counter()
+        scene = self.scene
+        t_n, dt = self.state.t, scene.time_step
+        t_next = (self.step + 1) * dt
+        trial: dict = {}
+
+        def operator(x: np.ndarray) -> np.ndarray:
+            wall = x.reshape(-1, 3)[self.wall_to_iface]
+            t0 = time.perf_counter()
+            fluid = self.runner.step(t_n, dt, wall)
+            t1 = time.perf_counter()
+            loads = self._interface_forces(fluid)
+            state, info = self.cell.solve(self.state, t_next, loads, start_loads=self.loads)
+            self.timers.fluid += t1 - t0
+            self.timers.solid += time.perf_counter() - t1
+            trial.update(fluid=fluid, loads=loads, state=state,
+                         newton=trial.get("newton", 0) + info.total_iterations)
+            return np.asarray(state.u[self.iface]).ravel()
+
+        x0 = predict(self.previous, self.options.predictor_order).ravel()
+        result = solve_step(operator, x0, self.accelerator, self.options)
+        self.runner.accept()
+        self.state, self.loads = trial["state"], trial["loads"]
+        self.previous = (self.previous + [result.x.reshape(-1, 3)])[-3:]
+        self.step += 1
+        self._record(self.state, self.loads, trial["fluid"], trial["newton"], result.residuals,
+                     result.iterations, time.perf_counter() - start)
+        self._save_checkpoint()
+
+    def _record(self, state, loads, fluid: StepResult | None, newton, residuals, iterations,
+                wall_time):
+        row = self.cell.observe(state, loads) | {
+            "step": self.step, "newton_iterations": newton, "coupling_iterations": iterations,
+            "coupling_residual": residuals[-1], "wall_time_s": wall_time}
+        if fluid is not None:
+            row |= {"p_center": fluid.centre_pressure, "v_exit": float(fluid.exit_velocity[2]),
+                    "exit_flow_rate": fluid.exit_flow_rate}
+        self.history.append({k: row.get(k) for k in RUN_COLUMNS})
+        interval = self.scene.numerics.vtu_interval
+        if interval and self.step % interval == 0:
+            self.series.write(self.step, state.t, {"displacement": np.asarray(state.u)})
+        self.last_row = row
+
+    def _check_closure(self) -> None:
+        row = self.last_row
+        worst = max(row["closure_mid"], row["closure_exit"])
+        if worst >= CLOSURE_LIMIT:
+            where = "exit" if row["closure_exit"] >= row["closure_mid"] else "mid-length"
+            raise RunFailed(
+                f"cavity side walls reach {100 * worst:.0f} % closure at {where} "
+                f"(omega t = {row['omega_t']:.3f} rad, step {self.step}); contact is not "
+                f"modelled. Finished steps are in {self.history.path}")
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, progress: bool = True) -> RunResult:
+        scene = self.scene
+        status, reason = "finished", ""
+        bar = tqdm(total=scene.n_steps, initial=self.step, desc=scene.name, unit="step",
+                   disable=not progress)
+        try:
+            while self.step < scene.n_steps:
+                start = time.perf_counter()
+                self._advance()
+                self.timers.total += time.perf_counter() - start
+                row = self.last_row
+                bar.update(1)
+                bar.set_postfix(cycle=f"{row['t'] / scene.period:.2f}",
+                                its=row["coupling_iterations"],
+                                res=f"{row['coupling_residual']:.1e}")
+                self._check_closure()
+        except CouplingDivergence as exc:
+            status, reason = "diverged", (f"coupling failed in step {self.step + 1} "
+                                          f"(t = {(self.step + 1) * scene.time_step:.6g} s): {exc}")
+        except FoamError as exc:
+            status, reason = "fluid_failed", f"fluid solver failed in step {self.step + 1}: {exc}"
+        except RunFailed as exc:
+            status, reason = "closed", str(exc)
+        except RuntimeError as exc:
+            status, reason = "solid_failed", f"step {self.step + 1}: {exc}"
+        finally:
+            bar.close()
+        summary = self.summarise(status, reason)
+        if status != "finished":
+            raise RunFailed(f"{reason}\nlogs: {self.out / FLUID_DIR / 'logs'}; "
+                            f"finished steps: {self.history.path}; summary: "
+                            f"{self.out / 'summary.json'}")
+        return RunResult(self.out, summary, self.history.path, self.timers)
+
+    def summarise(self, status: str, reason: str = "") -> dict:
+        h = self.history.arrays()
+        summary: dict = {"status": status, "reason": reason, "steps": int(self.step),
+                         "wall_time_s": self.timers.total,
+                         "time_split_s": {"fluid": self.timers.fluid, "solid": self.timers.solid,
+                                          "other": self.timers.other()},
+                         "mean_coupling_iterations": float(np.nanmean(h["coupling_iterations"][1:]))
+                         if len(h["step"]) > 1 else float("nan"),
+                         "pi_groups": pi_groups(self.scene).as_dict()}
+        try:
+            summary |= cycle_figures(self.scene, h)
+            plot_hysteresis(self.scene, h, self.out / HYSTERESIS_FILE)
+        except ValueError as exc:  # less than one full cycle
+            summary["efficiency"] = float("nan")
+            summary["note"] = str(exc)
+        write_summary(self.out, summary)
+        return summary
+
+
+def run_coupled(scene: Scene, out: str | Path, resume: bool = False,
+                progress: bool = True) -> RunResult:
+    """Run (or resume) the coupled simulation of ``scene`` in ``out``."""
+    return CoupledRun(scene, out, resume).run(progress)
+
+
+RUN_SCRIPT = """#!/usr/bin/env bash
+# Runs this case directory (made by `macfsi case`); pass --resume to continue after a stop.
+set -euo pipefail
+cd "$(dirname "$0")"
+exec macfsi run . "$@"
+"""
+
+
+def write_case_dir(scene: Scene, out: str | Path) -> Path:
+    """Write a runnable case directory without running it; returns the ``run.sh`` path.
+
+    Contents: ``scene.toml`` (the resolved scene, every default written out), the
+    OpenFOAM case in ``fluid/``, the solid and fluid meshes as VTU, and ``run.sh``.
+    """
+    from .mesh import write_vtu
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_scene(scene, out / "scene.toml")
+    meshes = build_meshes(scene.geometry, scene.numerics.mesh)
+    m = meshes.fluid
+    write_case(out / FLUID_DIR, HexMesh(m.points, m.cells, m.patches),
+               CaseConfig(fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
+                          dt=scene.time_step), overwrite=True)
+    write_vtu(meshes.solid, out / "solid_mesh.vtu")
+    write_vtu(meshes.fluid, out / "fluid_mesh.vtu")
+    script = out / "run.sh"
+    script.write_text(RUN_SCRIPT)
+    script.chmod(0o755)
+    return script

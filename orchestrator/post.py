@@ -1,0 +1,77 @@
+"""Post-processing of a run directory: the hysteresis plot and the summary figures."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .energy import cycle_energy, steady_cycle
+from .scene import Scene
+
+SUMMARY_FILE = "summary.json"
+HYSTERESIS_FILE = "hysteresis.png"
+
+
+def _finite_max(values: np.ndarray) -> float:
+    values = np.asarray(values, float)
+    values = values[np.isfinite(values)]
+    return float(values.max()) if values.size else float("nan")
+
+
+def cycle_figures(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """Efficiency and peak values over the steady (last full) cycle of a history.
+
+    Energies are per unit cell volume (J/m^3); see :mod:`orchestrator.energy`.
+    """
+    ce = cycle_energy(h["t"], h["strain"], h["stress_avg"], scene.period)
+    cyc = steady_cycle(h["t"], scene.period)
+    out: dict[str, Any] = {
+        "efficiency": ce.efficiency,
+        "energy_dissipated": ce.energy_dissipated,
+        "energy_input": ce.energy_input,
+        "energy_units": "J/m^3 of cell volume",
+        "steady_cycle": [ce.t_start, ce.t_end],
+    }
+    for key, col, sign in (("max_p_center", "p_center", 1), ("max_v_exit", "v_exit", 1),
+                           ("closure_mid", "closure_mid", 1), ("closure_exit", "closure_exit", 1)):
+        if col in h:
+            out[key] = _finite_max(sign * h[col][cyc])
+    return out
+
+
+def write_summary(out: Path, summary: Mapping[str, Any]) -> Path:
+    """Write ``summary.json`` atomically."""
+    path = Path(out) / SUMMARY_FILE
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def plot_hysteresis(scene: Scene, h: Mapping[str, np.ndarray], path: Path,
+                    title: str | None = None) -> Path:
+    """Average stress vs engineering strain: the whole history faint, the steady cycle bold."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cyc = steady_cycle(h["t"], scene.period)
+    strain, stress = -np.asarray(h["strain"]), -np.asarray(h["stress_avg"]) / 1e6
+    fig, ax = plt.subplots(figsize=(5.5, 4.2), dpi=120)
+    ax.plot(strain, stress, color="0.75", lw=1, label="whole run")
+    ax.plot(strain[cyc], stress[cyc], "o-", color="C0", ms=3, lw=1.5, label="steady cycle")
+    ax.set_xlabel("compressive engineering strain  -v/(H/2)")
+    ax.set_ylabel("compressive average top stress (MPa)")
+    ce = cycle_energy(h["t"], h["strain"], h["stress_avg"], scene.period)
+    ax.set_title(title or f"{scene.name}: Sigma = {ce.efficiency:.4f}")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
