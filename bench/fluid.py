@@ -1,0 +1,160 @@
+"""Benchmark of the fluid case: start-up vs per-step cost, ascii vs binary, pressure solvers.
+
+Run ``python bench/fluid.py`` (``--quick`` for the small meshes only). Prints tables and
+writes ``bench/results/fluid.csv`` and ``fluid.json``. All ratios come from one run, side
+by side on the same machine.
+
+Method: for a case (mesh, format, solver), after one step through the runner, pimpleFoam
+restarts from that step's output (as a Picard rerun does) and runs 0 steps (start-up
+only: read mesh and fields, set up function objects) or 2 steps; start-up = T0,
+per step = (T2 - T0) / 2, wall clock, the best of ``--repeat`` runs (the machine may be
+shared). ``cpu/step`` is from OpenFOAM's own ExecutionTime, robust to load. The wall
+closes 1 % of the half gap in the first step (squeeze flow).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import logging
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from foam_case import layout  # noqa: E402
+from foam_case.case import CaseConfig, write_case, write_control_dict  # noqa: E402
+from foam_case.errors import FoamError, solver_records  # noqa: E402
+from foam_case.mesh import box_mesh  # noqa: E402
+from foam_case.runner import FoamRunner  # noqa: E402
+from foam_case.units import FluidProperties  # noqa: E402
+
+A, B, L = 5e-5, 7.5e-4, 1e-2
+DT = 1e-4
+SIZES = {"2k": (4, 12, 40), "10k": (8, 24, 50), "50k": (12, 40, 100)}
+RESULTS = Path(__file__).resolve().parent / "results"
+log = logging.getLogger("bench.fluid")
+
+
+@dataclass
+class Row:
+    study: str
+    cells: int
+    write_format: str
+    pressure_solver: str
+    n_outer: int
+    startup_s: float
+    per_step_s: float
+    cpu_per_step_s: float
+    p_iterations_mean: float
+    p_iterations_max: int
+    status: str
+
+
+def _timed_run(case_dir: Path, config: CaseConfig, start: str, n_steps: int) -> tuple[float, str, int]:
+    """Run ``n_steps`` from time directory ``start`` (later ones removed first)."""
+    for d in case_dir.iterdir():
+        if d.name[0].isdigit() and float(d.name) > float(start):
+            shutil.rmtree(d)
+    shutil.rmtree(case_dir / "postProcessing", ignore_errors=True)
+    write_control_dict(case_dir, config, start, float(start) + n_steps * DT, DT)
+    env = {**os.environ, **layout.FOAM_ENV}
+    t0 = time.perf_counter()
+    out = subprocess.run([layout.SOLVER, "-case", str(case_dir)], capture_output=True, text=True, env=env)
+    return time.perf_counter() - t0, out.stdout, out.returncode
+
+
+def _cpu_per_step(text: str) -> float:
+    """Mean CPU time of the steps after the first, from OpenFOAM's cumulative ExecutionTime."""
+    cpu = [float(x) for x in re.findall(r"^ExecutionTime = (\S+) s", text, re.MULTILINE)]
+    return float(np.mean(np.diff(cpu))) if len(cpu) > 1 else float("nan")
+
+
+def measure(study: str, cells: tuple[int, int, int], config: CaseConfig, work: Path, repeat: int) -> Row:
+    mesh = box_mesh(A, B, L, *cells)
+    case = write_case(work / "case", mesh, config, overwrite=True)
+    # one step through the runner: the timed runs restart from its output, like Picard reruns
+    runner = FoamRunner(case)
+    d = np.zeros((len(runner.wall_point_ids), 3))
+    d[:, 0] = -0.01 * mesh.points[runner.wall_point_ids, 0]
+    try:
+        runner.step(0.0, DT, d)
+        runner.accept()
+    except FoamError as err:
+        log.warning("first step failed: %s", err)
+    start = runner.time_name
+    t0 = min(_timed_run(case.case_dir, config, start, 0)[0] for _ in range(repeat))
+    runs = [_timed_run(case.case_dir, config, start, 2) for _ in range(repeat)]
+    t2, log2, rc = min(runs, key=lambda r: r[0])
+    its = [r.iterations for r in solver_records(log2) if r.field == "p"]
+    hit = any(i >= config.max_iterations for i in its)
+    status = "ok" if rc == 0 and not hit else ("maxIter" if hit else f"exit {rc}")
+    return Row(study, mesh.n_cells, config.write_format, config.pressure_solver, config.n_outer_correctors,
+               t0, (t2 - t0) / 2, _cpu_per_step(log2), float(np.mean(its)) if its else 0.0, max(its, default=0), status)
+
+
+def _table(rows: list[Row]) -> str:
+    head = f"{'study':10s} {'cells':>7s} {'format':7s} {'p solver':24s} {'outer':>5s} {'start-up s':>10s} {'per step s':>10s} {'cpu/step s':>10s} {'p its mean/max':>15s} status"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r.study:10s} {r.cells:7d} {r.write_format:7s} {r.pressure_solver:24s} {r.n_outer:5d} "
+            f"{r.startup_s:10.3f} {r.per_step_s:10.3f} {r.cpu_per_step_s:10.3f} {r.p_iterations_mean:8.1f}/{r.p_iterations_max:<6d} {r.status}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="2k and 10k cells only")
+    parser.add_argument("--repeat", type=int, default=2, help="runs per measurement; the fastest counts")
+    args = parser.parse_args(argv)
+    if shutil.which(layout.SOLVER) is None:
+        print("pimpleFoam not on PATH", file=sys.stderr)
+        return 1
+    sizes = {k: v for k, v in SIZES.items() if not (args.quick and k == "50k")}
+    base = CaseConfig(FluidProperties(970.0, 1.0), max_iterations=2000)
+    rows: list[Row] = []
+    with tempfile.TemporaryDirectory(prefix="macfsi-bench-") as tmp:
+        work = Path(tmp)
+        for name, cells in sizes.items():
+            for fmt in ("binary", "ascii"):
+                repeat = 1 if name == "50k" else args.repeat
+                rows.append(measure("size", cells, replace(base, write_format=fmt), work, repeat))
+                print(_table(rows[-1:]).splitlines()[-1], flush=True)
+        solver_cells = SIZES["10k"]
+        for solver in ("PCG-DIC", "PCG-GAMG", "GAMG", "GAMG-algebraicPair", "GAMG-algebraicPair-DIC"):
+            rows.append(measure("p solver", solver_cells, replace(base, pressure_solver=solver), work, args.repeat))
+            print(_table(rows[-1:]).splitlines()[-1], flush=True)
+        if "50k" in sizes:  # 5 outer loops only: a stalling solver costs 1000 iterations each
+            for solver in ("PCG-DIC", "PCG-GAMG", "GAMG-algebraicPair-DIC"):
+                config = replace(base, pressure_solver=solver, n_outer_correctors=5, max_iterations=1000)
+                rows.append(measure("p solver", SIZES["50k"], config, work, 1))
+                print(_table(rows[-1:]).splitlines()[-1], flush=True)
+        for n_outer in (1, 10):  # what the outer loops cost (1: PISO-like, not converged)
+            rows.append(measure("outer", solver_cells, replace(base, n_outer_correctors=n_outer), work, args.repeat))
+            print(_table(rows[-1:]).splitlines()[-1], flush=True)
+    print()
+    print(_table(rows))
+    RESULTS.mkdir(exist_ok=True)
+    with open(RESULTS / "fluid.csv", "w") as f:
+        keys = list(asdict(rows[0]))
+        f.write(",".join(keys) + "\n")
+        for r in rows:
+            f.write(",".join(str(v) for v in asdict(r).values()) + "\n")
+    (RESULTS / "fluid.json").write_text(json.dumps([asdict(r) for r in rows], indent=2))
+    print(f"\nwrote {RESULTS / 'fluid.csv'} and fluid.json")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
