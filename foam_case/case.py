@@ -107,7 +107,12 @@ class CaseConfig:
     tolerance : float
         Absolute tolerance of the final pressure and velocity solves (> 0).
     max_iterations : int
-        Linear solver iteration cap (>= 1); reaching it is reported as a failure.
+        Linear solver iteration cap (>= 1).
+    stall_residual : float
+        A solve that reaches ``max_iterations`` fails the step only if its final
+        normalised residual is above this (> 0). Below it the solve has reached the
+        round-off floor of these anisotropic meshes (seen: PCG stalling at 2.5e-6 on
+        pressures ~1e4 m^2/s^2) and the step is kept, with a warning.
     paraview_interval : int
         Keep every n-th accepted time directory for ParaView (0: keep none but the last).
     """
@@ -129,6 +134,7 @@ class CaseConfig:
     outer_tolerance: float = 0.0
     tolerance: float = 1e-9
     max_iterations: int = 1000
+    stall_residual: float = 1e-5
     paraview_interval: int = 0
 
     def __post_init__(self) -> None:
@@ -153,8 +159,9 @@ class CaseConfig:
                 raise ValueError(f"CaseConfig.{name} must be in (0, 1], got {getattr(self, name)}")
         if not (self.outer_tolerance >= 0):
             raise ValueError(f"CaseConfig.outer_tolerance must be >= 0, got {self.outer_tolerance}")
-        if not (self.tolerance > 0):
-            raise ValueError(f"CaseConfig.tolerance must be > 0, got {self.tolerance}")
+        for name in ("tolerance", "stall_residual"):
+            if not (getattr(self, name) > 0):
+                raise ValueError(f"CaseConfig.{name} must be > 0, got {getattr(self, name)}")
         if int(self.paraview_interval) != self.paraview_interval or self.paraview_interval < 0:
             raise ValueError(f"CaseConfig.paraview_interval must be an integer >= 0, got {self.paraview_interval}")
         object.__setattr__(self, "patch_roles", MappingProxyType(dict(self.patch_roles)))  # immutable copy

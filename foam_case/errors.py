@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import logging
+
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "FoamError",
@@ -78,18 +82,24 @@ def _excerpt(text: str, start: int, lines: int = 12) -> str:
     return "\n".join(text[start:].splitlines()[:lines])
 
 
-def check_log(text: str, returncode: int, max_iterations: int, case_dir: Path, log_path: Path) -> list[str]:
+def check_log(text: str, returncode: int, max_iterations: int, case_dir: Path, log_path: Path,
+              stall_residual: float = 0.0) -> list[str]:
     """Raise the matching :class:`FoamError` for a failed run; return the ``Time =`` values.
 
     Order of the checks: fatal error (the most specific message), then solver
-    convergence, then whether time advanced at all.
+    convergence, then whether time advanced at all. A solve that hit ``max_iterations``
+    with a final residual <= ``stall_residual`` is only logged.
     """
     m = _FATAL.search(text)
     if m or returncode != 0:
         where = _excerpt(text, m.start()) if m else "\n".join(text.splitlines()[-12:])
         raise FoamFatalError(f"OpenFOAM failed (exit code {returncode}):\n{where}", case_dir, log_path)
     for rec in solver_records(text):
-        if rec.iterations >= max_iterations:
+        if rec.iterations >= max_iterations and rec.final_residual <= stall_residual:
+            log.warning("%s for %s hit maxIter %d at residual %g (<= %g, accepted) [%s]",
+                        rec.solver, rec.field, max_iterations, rec.final_residual,
+                        stall_residual, log_path)
+        elif rec.iterations >= max_iterations:
             raise SolverNotConvergedError(
                 f"{rec.solver} for {rec.field} hit maxIter {max_iterations} "
                 f"(final residual {rec.final_residual:g})",

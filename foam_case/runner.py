@@ -173,6 +173,11 @@ class FoamRunner:
     def wall_point_ids(self) -> np.ndarray:
         return self.case.wall_point_ids
 
+    @property
+    def pending_time_name(self) -> str | None:
+        """Time directory of the last successful step, not yet accepted (None if none)."""
+        return None if self._pending is None else self._pending[0]
+
     # ------------------------------------------------------------------ public API
 
     def step(self, t_n: float, dt: float, wall_displacement: np.ndarray | None = None) -> StepResult:
@@ -272,7 +277,9 @@ class FoamRunner:
                 raise FoamFatalError(f"{layout.SOLVER} timed out after {self.timeout} s", self.case_dir, log_path) from err
         wall_time = _time.perf_counter() - t0
         text = log_path.read_text(errors="replace")
-        check_log(text, proc.returncode, self.case.config.max_iterations, self.case_dir, log_path)
+        cfg = self.case.config
+        check_log(text, proc.returncode, cfg.max_iterations, self.case_dir, log_path,
+                  cfg.stall_residual)
         log.debug("%s ran in %.3f s", log_path.name, wall_time)
         return wall_time
 

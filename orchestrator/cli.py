@@ -77,10 +77,11 @@ def _scene_or_case(args: argparse.Namespace):
         scene_file = target / "scene.toml"
         if not scene_file.exists():
             raise SceneError(f"{target} is a directory without scene.toml (make one with macfsi case)")
-        return load_scene(scene_file, args.overrides), args.out or target
+        out = args.out or target
+        return load_scene(scene_file, args.overrides), out, out == target and not args.overrides
     if args.out is None:
         raise SceneError("--out DIR is required when running a scene file")
-    return load_scene(target, args.overrides), args.out
+    return load_scene(target, args.overrides), args.out, False
 
 
 def cmd_case(args: argparse.Namespace) -> int:
@@ -95,9 +96,10 @@ def cmd_case(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from .fsi import RunFailed, run_coupled
 
-    scene, out = _scene_or_case(args)
+    scene, out, existing = _scene_or_case(args)
     try:
-        result = run_coupled(scene, out, resume=args.resume, progress=not args.quiet)
+        result = run_coupled(scene, out, resume=args.resume, progress=not args.quiet,
+                             existing_case=existing)
     except RunFailed as exc:
         print(f"macfsi: run failed: {exc}", file=sys.stderr)
         return 1

@@ -47,7 +47,7 @@ from .vtk_series import VtuSeries
 log = logging.getLogger(__name__)
 
 RUN_COLUMNS = ("step", "t", "omega_t", "top_displacement", "strain", "stress_avg", "p_center",
-               "v_exit", "exit_flow_rate", "cavity_volume", "closure_mid", "closure_exit",
+               "v_exit", "exit_flow_rate", "cavity_volume", "fluid_work", "closure_mid", "closure_exit",
                "strain_energy", "j_min_matrix", "j_max_matrix", "newton_iterations",
                "coupling_iterations", "coupling_residual", "wall_time_s")
 FLUID_DIR = "fluid"
@@ -85,9 +85,14 @@ def coupling_options(scene: Scene) -> CouplingOptions:
 
 
 class CoupledRun:
-    """One coupled run in directory ``out`` (created, or resumed)."""
+    """One coupled run in directory ``out`` (created, or resumed).
 
-    def __init__(self, scene: Scene, out: str | Path, resume: bool = False):
+    ``existing_case``: ``out`` was made by :func:`write_case_dir`; its fluid case is used
+    as written (so edits to ``fluid/system/*`` count) unless ``scene.toml`` is newer.
+    """
+
+    def __init__(self, scene: Scene, out: str | Path, resume: bool = False,
+                 existing_case: bool = False):
         self.scene = scene
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -103,9 +108,12 @@ class CoupledRun:
         hexmesh = HexMesh(m.fluid.points, m.fluid.cells, m.fluid.patches)
         ckpt = self.out / CHECKPOINT_DIR
         resuming = resume and (ckpt / "step.json").exists()
-        if resuming:
+        if resuming or (existing_case and self._fluid_case_current()):
             self.runner = FoamRunner.attach(self.out / FLUID_DIR, hexmesh, fluid_config)
         else:
+            if existing_case:
+                log.warning("scene.toml is newer than the fluid case: rewriting %s",
+                            self.out / FLUID_DIR)
             write_scene(scene, self.out / "scene.toml")
             case = write_case(self.out / FLUID_DIR, hexmesh, fluid_config, overwrite=True)
             self.runner = FoamRunner(case)
@@ -122,11 +130,16 @@ class CoupledRun:
             self.state = self.cell.initial_state()
             self.loads = Loads()
             self.previous = [np.zeros((len(self.iface), 3))]
+            self.fluid_work = 0.0
             self._record(self.state, self.loads, None, 0, [0.0], 0, 0.0)
-            self._save_checkpoint()
+            self._save_checkpoint(self.runner.time_name)
+
+    def _fluid_case_current(self) -> bool:
+        written = self.out / FLUID_DIR / "constant" / "transportProperties"
+        return written.exists() and written.stat().st_mtime >= (self.out / "scene.toml").stat().st_mtime
 
     # ------------------------------------------------------------------ checkpoint
-    def _save_checkpoint(self) -> None:
+    def _save_checkpoint(self, fluid_time_name: str) -> None:
         """Everything needed to continue after this accepted step, written atomically."""
         ckpt = self.out / CHECKPOINT_DIR
         ckpt.mkdir(exist_ok=True)
@@ -137,8 +150,8 @@ class CoupledRun:
         tmp = ckpt / "state.tmp.npz"
         np.savez(tmp, **arrays)
         os.replace(tmp, ckpt / "state.npz")
-        meta = {"step": self.step, "t": self.state.t, "fluid_time": self.runner.time,
-                "fluid_time_name": self.runner.time_name}
+        meta = {"step": self.step, "t": self.state.t, "fluid_time_name": fluid_time_name,
+                "fluid_work": self.fluid_work}
         (ckpt / "step.tmp").write_text(json.dumps(meta))
         os.replace(ckpt / "step.tmp", ckpt / "step.json")
 
@@ -147,6 +160,7 @@ class CoupledRun:
         meta = json.loads((ckpt / "step.json").read_text())
         data = np.load(ckpt / "state.npz")
         self.step = int(meta["step"])
+        self.fluid_work = float(meta["fluid_work"])
         self.state = SolidState(data["u"], data["v"], data["a"], float(meta["t"]))
         forces = data["forces"]
         self.loads = Loads(nodal_forces=forces) if forces.size else Loads()
@@ -189,19 +203,28 @@ class CoupledRun:
 
         x0 = predict(self.previous, self.options.predictor_order).ravel()
         result = solve_step(operator, x0, self.accelerator, self.options)
-        self.runner.accept()
+        x_new = result.x.reshape(-1, 3)
+        # Work of the wall on the fluid: -(mean force of the fluid on the wall) . (wall motion).
+        f_old = self._forces_array(self.loads)
+        f_old = f_old[self.iface] if f_old.size else 0.0
+        f_new = trial["loads"].nodal_forces[self.iface]
+        self.fluid_work -= float(np.sum(0.5 * (f_old + f_new) * (x_new - self.previous[-1])))
         self.state, self.loads = trial["state"], trial["loads"]
-        self.previous = (self.previous + [result.x.reshape(-1, 3)])[-3:]
+        self.previous = (self.previous + [x_new])[-3:]
         self.step += 1
         self._record(self.state, self.loads, trial["fluid"], trial["newton"], result.residuals,
                      result.iterations, time.perf_counter() - start)
-        self._save_checkpoint()
+        # Checkpoint first, then let the runner prune t_n: a kill in between leaves a
+        # checkpoint whose fluid time directory exists.
+        self._save_checkpoint(self.runner.pending_time_name)
+        self.runner.accept()
 
     def _record(self, state, loads, fluid: StepResult | None, newton, residuals, iterations,
                 wall_time):
         row = self.cell.observe(state, loads) | {
             "step": self.step, "newton_iterations": newton, "coupling_iterations": iterations,
-            "coupling_residual": residuals[-1], "wall_time_s": wall_time}
+            "coupling_residual": residuals[-1], "wall_time_s": wall_time,
+            "fluid_work": self.fluid_work}
         if fluid is not None:
             row |= {"p_center": fluid.centre_pressure, "v_exit": float(fluid.exit_velocity[2]),
                     "exit_flow_rate": fluid.exit_flow_rate}
@@ -275,10 +298,10 @@ class CoupledRun:
         return summary
 
 
-def run_coupled(scene: Scene, out: str | Path, resume: bool = False,
-                progress: bool = True) -> RunResult:
+def run_coupled(scene: Scene, out: str | Path, resume: bool = False, progress: bool = True,
+                existing_case: bool = False) -> RunResult:
     """Run (or resume) the coupled simulation of ``scene`` in ``out``."""
-    return CoupledRun(scene, out, resume).run(progress)
+    return CoupledRun(scene, out, resume, existing_case).run(progress)
 
 
 RUN_SCRIPT = """#!/usr/bin/env bash

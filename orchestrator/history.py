@@ -26,6 +26,7 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "p_center": ("Pa", "fluid pressure at the tube centre z = 0"),
     "v_exit": ("m/s", "axial fluid velocity at the exit, farthest from the walls"),
     "exit_flow_rate": ("m^3/s", "volumetric flow out of the modelled quarter's exit"),
+    "fluid_work": ("J", "work done by the wall on the fluid since t = 0 (modelled quarter)"),
     "closure_mid": ("1", "side-wall x-displacement at half wall height, mid-length / half gap"),
     "closure_exit": ("1", "side-wall x-displacement at half wall height, exit / half gap"),
     "strain_energy": ("J", "stored elastic energy of the modelled quarter"),

@@ -80,6 +80,9 @@ class MeshLevel:
 #: finite-volume Poiseuille flow rate across n uniform cells is 1 / (2 n^2) high, i.e. 1.0 /
 #: 0.6 / 0.35 %. Through the tube wall 2 / 4 / 5 trilinear elements (>= 4 against shear locking).
 LEVELS: dict[str, MeshLevel] = {
+    # draft: for quick looks and the coupled-run tests (384 / 432 hexes, 5 cells across the
+    # half gap: Poiseuille ~2 % high); not for numbers to quote.
+    "draft": MeshLevel(side=6, end=2, fluid_layer=3, tube=2, matrix=2, z=12),
     "coarse": MeshLevel(side=10, end=3, fluid_layer=4, tube=2, matrix=3, z=28),
     "medium": MeshLevel(side=20, end=4, fluid_layer=5, tube=4, matrix=5, z=60),
     "fine": MeshLevel(side=30, end=6, fluid_layer=6, tube=5, matrix=6, z=120),

@@ -46,7 +46,7 @@ def _int(default: int, lo: int, hi: int | None = None, doc: str = "") -> Any:
 
 
 CAVITY_SHAPES = ("slot", "rounded_slot", "ellipse", "hourglass")
-MESH_LEVELS = ("coarse", "medium", "fine")
+MESH_LEVELS = ("draft", "coarse", "medium", "fine")
 FIDELITIES = ("3d", "slice", "auto")
 COUPLING_METHODS = ("constant", "aitken", "iqn-ils")
 SOLID_DYNAMICS = ("quasi-static", "dynamic")

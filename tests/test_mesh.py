@@ -13,7 +13,9 @@ from orchestrator.scene import CAVITY_SHAPES, GeometryConfig, SceneError
 
 from test_geometry import config
 
-CASES = [(shape, level) for shape in CAVITY_SHAPES for level in LEVELS]
+#: Levels with stated accuracy; "draft" (quick looks, coupled-run tests) is checked separately.
+ACCURATE = ("coarse", "medium", "fine")
+CASES = [(shape, level) for shape in CAVITY_SHAPES for level in ACCURATE]
 
 #: Documented solid hex ranges per level (the coarse dry cell must run in under a minute).
 SOLID_HEX_RANGE = {"coarse": (1500, 2500), "medium": (10_000, 20_000), "fine": (40_000, 60_000)}
@@ -140,7 +142,7 @@ def test_interface_matching(shape, level):
     assert np.allclose(area_vectors(f.points, f.patches["wall"]), -solid_av, rtol=0, atol=1e-18)
 
 
-@pytest.mark.parametrize("level", LEVELS)
+@pytest.mark.parametrize("level", ACCURATE)
 def test_level_table(level):
     """Hex counts per level within the documented ranges and equal to the table's formulas;
     >= 4 fluid cells across the half gap at y = 0 (more at finer levels); >= 4 Q1 elements
@@ -220,7 +222,7 @@ def duct_flow(a, b):
     return 4 * b * a**3 / 3 * (1 - 192 * a / (np.pi**5 * b) * series)
 
 
-@pytest.mark.parametrize("level", LEVELS)
+@pytest.mark.parametrize("level", ACCURATE)
 def test_poiseuille_resolution(level):
     """The cavity resolves a Poiseuille flow: across the half gap at y = 0 a finite-volume
     flow rate is within 1.05 % (every shape), and in the slot a Q1 finite-element flow rate
@@ -260,3 +262,17 @@ def test_cross_section_quality(shape, level):
     angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
     assert 35.0 < angle.min() and angle.max() < 145.0
     assert (length.max(axis=1) / length.min(axis=1)).max() < 20.0
+
+
+def test_draft_level_is_a_valid_matching_mesh():
+    """The draft slot mesh: positive corner Jacobians, exact volume fractions (1e-12),
+    interface nodes shared bit for bit, 5 fluid cells across the half gap."""
+    m = meshes("slot", "draft")
+    assert corner_jacobians(m.solid.points, m.solid.hexes).min() > 0
+    assert corner_jacobians(m.fluid.points, m.fluid.cells).min() > 0
+    cell = m.section.cell_width * m.section.cell_height / 4 * m.z[-1]
+    fluid = hex_volumes(m.fluid.points, m.fluid.cells).sum() / cell
+    assert abs(fluid - 0.075) < 1e-12
+    np.testing.assert_array_equal(m.fluid.points[m.fluid_wall_nodes],
+                                  m.solid.points[m.solid_interface_nodes])
+    assert LEVELS["draft"].half_gap_cells == 5
