@@ -104,12 +104,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"macfsi: run failed: {exc}", file=sys.stderr)
         return 1
     s = result.summary
-    print(f"Sigma = {s['efficiency']:.4f}  (energy dissipated {s['energy_dissipated']:.4g} J/m^3 of "
-          f"{s['energy_input']:.4g} J/m^3 put in; {s['mean_coupling_iterations']:.2f} coupling "
-          f"iterations per step; {s['wall_time_s']:.0f} s)")
-    print(f"hysteresis loop: {out / 'hysteresis.png'}\nsummary: {out / 'summary.json'}\n"
-          f"history: {result.history_path}\nParaView: {out / 'fluid' / 'case.foam'} and "
-          f"{out / 'solid.pvd'}")
+    if "energy_dissipated" in s:
+        print(f"Sigma = {s['efficiency']:.4f}  (energy dissipated {s['energy_dissipated']:.4g} "
+              f"J/m^3 of {s['energy_input']:.4g} J/m^3 put in)")
+        print(f"hysteresis loop: {out / 'hysteresis.png'}")
+    else:
+        print(f"no efficiency: {s.get('note', 'no full cycle')}")
+    print(f"{s['steps']} steps, {s['mean_coupling_iterations']:.2f} coupling iterations per step, "
+          f"{s['wall_time_s']:.0f} s")
+    print(f"summary: {out / 'summary.json'}\nhistory: {result.history_path}\n"
+          f"ParaView: {out / 'fluid' / 'case.foam'} and {out / 'solid.pvd'}")
     return 0
 
 

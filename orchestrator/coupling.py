@@ -30,6 +30,15 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
+class RejectedIterate(RuntimeError):
+    """Raised by an operator whose input cannot be evaluated (e.g. it inverts fluid cells);
+    the iteration then backtracks halfway towards the last evaluated iterate."""
+
+
+#: Halvings of a rejected step before the time step is given up.
+MAX_BACKTRACKS = 6
+
+
 class CouplingDivergence(RuntimeError):
     """The Picard iteration diverged or did not converge; carries the residual history."""
 
@@ -222,10 +231,20 @@ def solve_step(operator: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, acc
     """
     accelerator.begin_step()
     x = np.array(x0, dtype=float)
+    x_last: np.ndarray | None = None  # last iterate the operator accepted
     residuals: list[float] = []
     first_norm = None
     for k in range(1, options.max_iterations + 1):
-        x_tilde = operator(x)
+        for halving in range(MAX_BACKTRACKS + 1):
+            try:
+                x_tilde = operator(x)
+                break
+            except RejectedIterate as exc:
+                if x_last is None or halving == MAX_BACKTRACKS:
+                    raise CouplingDivergence(f"iterate {k} rejected ({exc})", residuals) from exc
+                log.info("coupling iteration %d rejected (%s): halving the step", k, exc)
+                x = x_last + 0.5 * (x - x_last)
+        x_last = x
         r = x_tilde - x
         norm_r = float(np.linalg.norm(r))
         scale = float(np.linalg.norm(x_tilde))

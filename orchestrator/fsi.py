@@ -28,14 +28,14 @@ import numpy as np
 from tqdm import tqdm
 
 from foam_case.case import CaseConfig, write_case
-from foam_case.errors import FoamError
+from foam_case.errors import FoamError, FoamFatalError, NegativeCellVolumeError
 from foam_case.mesh import HexMesh
 from foam_case.runner import FoamRunner, StepResult
 from foam_case.units import FluidProperties
 from solid import Loads, SolidState
 
-from .coupling import (CouplingDivergence, CouplingOptions, make_accelerator, predict,
-                       solve_step)
+from .coupling import (CouplingDivergence, CouplingOptions, RejectedIterate, make_accelerator,
+                       predict, solve_step)
 from .history import HISTORY_FILE, History
 from .mesh import CellMeshes, build_meshes
 from .pi_groups import pi_groups
@@ -78,6 +78,12 @@ class RunResult:
     timers: Timers = field(default_factory=Timers)
 
 
+def fluid_config(scene: Scene) -> CaseConfig:
+    """The OpenFOAM case settings a scene implies (fluid fields kept every vtu_interval steps)."""
+    return CaseConfig(fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
+                      dt=scene.time_step, paraview_interval=scene.numerics.vtu_interval)
+
+
 def coupling_options(scene: Scene) -> CouplingOptions:
     c = scene.coupling
     return CouplingOptions(method=c.method, tolerance=c.tolerance, max_iterations=c.max_iterations,
@@ -103,19 +109,18 @@ class CoupledRun:
         self.timers = Timers()
         m = self.meshes
         self.iface = m.solid_interface_nodes
-        fluid_config = CaseConfig(fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
-                                  dt=scene.time_step)
+        config = fluid_config(scene)
         hexmesh = HexMesh(m.fluid.points, m.fluid.cells, m.fluid.patches)
         ckpt = self.out / CHECKPOINT_DIR
         resuming = resume and (ckpt / "step.json").exists()
         if resuming or (existing_case and self._fluid_case_current()):
-            self.runner = FoamRunner.attach(self.out / FLUID_DIR, hexmesh, fluid_config)
+            self.runner = FoamRunner.attach(self.out / FLUID_DIR, hexmesh, config)
         else:
             if existing_case:
                 log.warning("scene.toml is newer than the fluid case: rewriting %s",
                             self.out / FLUID_DIR)
             write_scene(scene, self.out / "scene.toml")
-            case = write_case(self.out / FLUID_DIR, hexmesh, fluid_config, overwrite=True)
+            case = write_case(self.out / FLUID_DIR, hexmesh, config, overwrite=True)
             self.runner = FoamRunner(case)
         # Fluid wall points (runner order) -> position in the solid's interface node list.
         pos = {int(f): i for i, f in enumerate(m.fluid_wall_nodes)}
@@ -191,10 +196,23 @@ class CoupledRun:
         def operator(x: np.ndarray) -> np.ndarray:
             wall = x.reshape(-1, 3)[self.wall_to_iface]
             t0 = time.perf_counter()
-            fluid = self.runner.step(t_n, dt, wall)
+            try:
+                fluid = self.runner.step(t_n, dt, wall)
+            except (NegativeCellVolumeError, FoamFatalError) as exc:
+                # A later iterate that inverts cells (or crashes the motion solver on them)
+                # is the accelerator's overshoot: back off. The same on the first iterate,
+                # the predictor, is a real failure.
+                if not trial:
+                    raise
+                raise RejectedIterate(str(exc).splitlines()[0]) from exc
             t1 = time.perf_counter()
             loads = self._interface_forces(fluid)
-            state, info = self.cell.solve(self.state, t_next, loads, start_loads=self.loads)
+            try:
+                state, info = self.cell.solve(self.state, t_next, loads, start_loads=self.loads)
+            except RuntimeError as exc:  # Newton failed under an overshooting iterate's load
+                if not trial:
+                    raise
+                raise RejectedIterate(str(exc)) from exc
             self.timers.fluid += t1 - t0
             self.timers.solid += time.perf_counter() - t1
             trial.update(fluid=fluid, loads=loads, state=state,
@@ -265,6 +283,7 @@ class CoupledRun:
             status, reason = "diverged", (f"coupling failed in step {self.step + 1} "
                                           f"(t = {(self.step + 1) * scene.time_step:.6g} s): {exc}")
         except FoamError as exc:
+            log.debug("fluid failure", exc_info=True)
             status, reason = "fluid_failed", f"fluid solver failed in step {self.step + 1}: {exc}"
         except RunFailed as exc:
             status, reason = "closed", str(exc)
@@ -325,9 +344,8 @@ def write_case_dir(scene: Scene, out: str | Path) -> Path:
     write_scene(scene, out / "scene.toml")
     meshes = build_meshes(scene.geometry, scene.numerics.mesh)
     m = meshes.fluid
-    write_case(out / FLUID_DIR, HexMesh(m.points, m.cells, m.patches),
-               CaseConfig(fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
-                          dt=scene.time_step), overwrite=True)
+    write_case(out / FLUID_DIR, HexMesh(m.points, m.cells, m.patches), fluid_config(scene),
+               overwrite=True)
     write_vtu(meshes.solid, out / "solid_mesh.vtu")
     write_vtu(meshes.fluid, out / "fluid_mesh.vtu")
     script = out / "run.sh"

@@ -93,6 +93,15 @@ class History:
         return {k: np.array([r[k] for r in rows]) for k in self.columns}
 
 
+def read_history(path: str | Path) -> dict[str, np.ndarray]:
+    """Every column of a history file as arrays (empty cells -> nan)."""
+    with Path(path).open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return {}
+    return {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
+
+
 def _fmt(value) -> str:
     if value is None or (isinstance(value, float) and np.isnan(value)):
         return ""

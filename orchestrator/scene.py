@@ -108,7 +108,7 @@ class NumericsConfig:
     cycles: float = _q(1.5, "1", 0.0, doc="load cycles simulated (the last full one is the steady cycle)")
     fidelity: str = _choice("3d", FIDELITIES, doc="3d coupled run, slice model, or automatic")
     solid_dynamics: str = _choice("quasi-static", SOLID_DYNAMICS, doc="solid time integration")
-    vtu_interval: int = _int(1, 0, doc="write the solid VTU every N steps (0: never)")
+    vtu_interval: int = _int(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
 
 
 @dataclass(frozen=True)

@@ -111,3 +111,33 @@ def test_options_are_checked():
         CouplingOptions(method="newton")
     with pytest.raises(ValueError, match="relaxation"):
         CouplingOptions(relaxation=1.5)
+
+
+def test_a_rejected_iterate_is_halved_towards_the_last_good_one():
+    """An operator that cannot take |x| > 2 (as inverted fluid cells) makes the iteration
+    backtrack (x = 4 -> 2); it still converges to the fixed point x* = 1."""
+    from orchestrator.coupling import RejectedIterate
+
+    rejected = []
+
+    def H(x):
+        if np.abs(x).max() > 2.0:
+            rejected.append(x.copy())
+            raise RejectedIterate("too far")
+        return -3.0 * x + 4.0
+
+    opts = CouplingOptions(method="iqn-ils", tolerance=1e-10, relaxation=1.0)
+    res = solve_step(H, np.zeros(3), make_accelerator(opts), opts)
+    np.testing.assert_allclose(res.x, 1.0, rtol=1e-9)
+    assert len(rejected) == 1 and np.allclose(rejected[0], 4.0)
+
+
+def test_a_rejected_first_iterate_is_a_divergence():
+    from orchestrator.coupling import RejectedIterate
+
+    def H(x):
+        raise RejectedIterate("inverted cells")
+
+    opts = CouplingOptions()
+    with pytest.raises(CouplingDivergence, match="iterate 1 rejected"):
+        solve_step(H, np.zeros(2), make_accelerator(opts), opts)

@@ -1,0 +1,106 @@
+"""The coupled run end to end on the draft mesh: balances, resume after kill -9, failures.
+
+A quarter cycle at 24 steps per cycle (6 steps, the loading ramp from rest) keeps these runs
+to seconds; the balances below hold step by step, not only over a cycle.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from orchestrator.fsi import CoupledRun, RunFailed
+from orchestrator.history import HISTORY_FILE, read_history
+from orchestrator.scene import load_scene
+
+pytestmark = pytest.mark.openfoam
+
+SETTINGS = ["numerics.mesh=draft", "numerics.steps_per_cycle=24", "numerics.cycles=0.25",
+            "numerics.vtu_interval=0"]
+
+
+def scene(*extra):
+    return load_scene("cases/default.toml", SETTINGS + list(extra))
+
+
+def read(out):
+    return read_history(out / HISTORY_FILE)
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fsi")
+    CoupledRun(scene(), out).run(progress=False)
+    return out
+
+
+def test_mass_balance_exit_flow_equals_cavity_volume_loss(reference_run):
+    """Incompressible fluid: exit flow rate at t_n+1 = -(V_n+1 - V_n)/dt (implicit Euler)
+    within 0.5 % of the peak flow rate, every step."""
+    h = read(reference_run)
+    dt = np.diff(h["t"])
+    loss = -np.diff(h["cavity_volume"]) / dt
+    q = h["exit_flow_rate"][1:]
+    assert np.all(q > 0)
+    assert np.max(np.abs(q - loss)) < 5e-3 * q.max()
+
+
+def test_energy_balance_boundary_work_is_stored_or_given_to_the_fluid(reference_run):
+    """Quasi-static hyperelastic solid: top-boundary work = strain energy + work on the
+    fluid, within 3 % (both sides by the trapezoidal rule)."""
+    h = read(reference_run)
+    s = scene()
+    g = s.geometry
+    volume = g.cell_width * g.cell_height * g.tube_half_length / 4
+    w_top = volume * np.sum(0.5 * (h["stress_avg"][1:] + h["stress_avg"][:-1]) * np.diff(h["strain"]))
+    stored = h["strain_energy"][-1]
+    assert h["fluid_work"][-1] > 0.1 * w_top
+    assert stored + h["fluid_work"][-1] == pytest.approx(w_top, rel=0.03)
+
+
+def test_every_step_converged_within_the_tolerance(reference_run):
+    h = read(reference_run)
+    assert np.all(h["coupling_residual"][1:] <= 1e-4)
+    assert np.all(h["coupling_iterations"][1:] >= 1)
+
+
+def test_a_killed_run_resumes_to_the_same_results(reference_run, tmp_path):
+    """kill -9 in the middle, then --resume: every step once, values equal to the
+    uninterrupted run (relative 1e-6 of each column's range)."""
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "orchestrator.cli", "run", "cases/default.toml", "--out", str(out),
+           "--quiet"] + [a for kv in SETTINGS for a in ("--set", kv)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        path = out / HISTORY_FILE
+        if path.exists() and len(path.read_text().splitlines()) >= 4:  # header + steps 0..2
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    a, b = read(reference_run), read(out)
+    np.testing.assert_array_equal(b["step"], np.arange(7))
+    for key in ("stress_avg", "p_center", "cavity_volume", "exit_flow_rate", "fluid_work"):
+        scale = np.nanmax(np.abs(a[key]))
+        np.testing.assert_allclose(b[key], a[key], rtol=0, atol=1e-6 * scale, err_msg=key)
+
+
+def test_divergence_stops_with_history_and_keeps_finished_steps(tmp_path):
+    """Constant relaxation 1.0 cannot converge this stiff coupling: the run stops with the
+    residual history and where the logs are; finished rows and summary.json remain."""
+    s = scene("coupling.method=constant", "coupling.relaxation=1.0", "coupling.max_iterations=6")
+    with pytest.raises(RunFailed) as err:
+        CoupledRun(s, tmp_path).run(progress=False)
+    msg = str(err.value)
+    assert "coupling failed in step 1" in msg and "relative residuals per iteration" in msg
+    assert "logs:" in msg
+    assert (tmp_path / "summary.json").exists()
+    assert read(tmp_path)["step"].tolist() == [0.0]
