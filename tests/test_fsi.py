@@ -104,3 +104,23 @@ def test_divergence_stops_with_history_and_keeps_finished_steps(tmp_path):
     assert "logs:" in msg
     assert (tmp_path / "summary.json").exists()
     assert read(tmp_path)["step"].tolist() == [0.0]
+
+
+def test_vanishing_viscosity_gives_the_dry_cell(tmp_path):
+    """omega*mu -> 0 (omega = 2 pi rad/s, mu = 1e-4 Pa s: omega mu = 2e-4 pi Pa, Re = 0.3).
+    The viscous load scales with omega*mu: at 2.2e-6 of the default scene's omega*mu (where
+    the fluid carries about half the peak stress) it is ~1e-6 of the peak. So the stress
+    follows the dry cell's within 1e-4 of its peak and Sigma < 1e-4 (the elastic limit,
+    Sigma = 0). Measured: 6.4e-7 and 1.7e-6."""
+    from orchestrator.dry import run_dry_cell
+    from orchestrator.post import cycle_figures
+
+    extra = ["loading.omega=6.283185307179586", "fluid.mu=1e-4", "numerics.steps_per_cycle=16",
+             "numerics.cycles=1.5"]
+    s = scene(*extra)
+    CoupledRun(s, tmp_path / "wet").run(progress=False)
+    run_dry_cell(s, tmp_path / "dry", progress=False)
+    wet, dry = read(tmp_path / "wet"), read(tmp_path / "dry")
+    peak = np.abs(dry["stress_avg"]).max()
+    assert np.max(np.abs(wet["stress_avg"] - dry["stress_avg"])) < 1e-4 * peak
+    assert abs(cycle_figures(s, wet)["efficiency"]) < 1e-4
