@@ -124,3 +124,28 @@ def test_vanishing_viscosity_gives_the_dry_cell(tmp_path):
     peak = np.abs(dry["stress_avg"]).max()
     assert np.max(np.abs(wet["stress_avg"] - dry["stress_avg"])) < 1e-4 * peak
     assert abs(cycle_figures(s, wet)["efficiency"]) < 1e-4
+
+
+def _agree(out, reference, tol):
+    a, b = read(out), read(reference)
+    for key in ("stress_avg", "p_center", "cavity_volume", "fluid_work"):
+        rel = np.nanmax(np.abs(a[key] - b[key])) / np.nanmax(np.abs(b[key]))
+        assert rel < tol, (key, rel)
+
+
+def test_aitken_and_iqn_ils_agree_within_the_coupling_tolerance(reference_run, tmp_path):
+    """Both converge to |r| <= 1e-4 |x|: stress, centre pressure, cavity volume and fluid
+    work agree to 1e-4 of their peaks (measured: 2e-5, 5e-5, 4e-7, 7e-6); Aitken needs
+    more iterations."""
+    CoupledRun(scene("coupling.method=aitken"), tmp_path).run(progress=False)
+    _agree(tmp_path, reference_run, 1e-4)
+    assert read(tmp_path)["coupling_iterations"][1:].mean() > read(reference_run)["coupling_iterations"][1:].mean()
+
+
+@pytest.mark.slow
+def test_constant_relaxation_agrees_too(reference_run, tmp_path):
+    """Constant relaxation 0.1 contracts by ~0.9 per iteration here (0.5 diverges): about
+    90 iterations per step, to the same result within 1e-4."""
+    CoupledRun(scene("coupling.method=constant", "coupling.relaxation=0.1",
+                     "coupling.max_iterations=300"), tmp_path).run(progress=False)
+    _agree(tmp_path, reference_run, 1e-4)
