@@ -86,8 +86,9 @@ def fluid_config(scene: Scene) -> CaseConfig:
 
 def coupling_options(scene: Scene) -> CouplingOptions:
     c = scene.coupling
-    return CouplingOptions(method=c.method, tolerance=c.tolerance, max_iterations=c.max_iterations,
-                           relaxation=c.relaxation)
+    return CouplingOptions(method=c.method, tolerance=c.tolerance,
+                           absolute_tolerance=c.absolute_tolerance,
+                           max_iterations=c.max_iterations, relaxation=c.relaxation)
 
 
 class CoupledRun:

@@ -115,6 +115,8 @@ class NumericsConfig:
 class CouplingConfig:
     method: str = _choice("iqn-ils", COUPLING_METHODS, doc="Picard acceleration")
     tolerance: float = _q(1e-4, "1", 0.0, 1.0, doc="relative interface displacement residual")
+    absolute_tolerance: float = _q(0.0, "m", 0.0, lo_open=False,
+                                   doc="or absolute residual norm (0: relative only)")
     max_iterations: int = _int(50, 1, doc="Picard iterations per time step")
     relaxation: float = _q(0.5, "1", 0.0, 1.0, hi_open=False,
                            doc="constant relaxation factor / Aitken's first factor")
