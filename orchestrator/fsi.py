@@ -52,6 +52,7 @@ RUN_COLUMNS = ("step", "t", "omega_t", "top_displacement", "strain", "stress_avg
                "coupling_iterations", "coupling_residual", "wall_time_s")
 FLUID_DIR = "fluid"
 CHECKPOINT_DIR = "checkpoint"
+CHECKPOINT_FILE = "state.npz"
 #: Side-wall closure (fraction of the half gap) at which the run stops: contact is not modelled.
 CLOSURE_LIMIT = 0.95
 
@@ -113,7 +114,7 @@ class CoupledRun:
         config = fluid_config(scene)
         hexmesh = HexMesh(m.fluid.points, m.fluid.cells, m.fluid.patches)
         ckpt = self.out / CHECKPOINT_DIR
-        resuming = resume and (ckpt / "step.json").exists()
+        resuming = resume and (ckpt / CHECKPOINT_FILE).exists()
         if resuming or (existing_case and self._fluid_case_current()):
             self.runner = FoamRunner.attach(self.out / FLUID_DIR, hexmesh, config)
         else:
@@ -146,25 +147,25 @@ class CoupledRun:
 
     # ------------------------------------------------------------------ checkpoint
     def _save_checkpoint(self, fluid_time_name: str) -> None:
-        """Everything needed to continue after this accepted step, written atomically."""
+        """Everything needed to continue after this accepted step, in one atomic file
+        (``step.json`` beside it is a readable copy of the metadata)."""
         ckpt = self.out / CHECKPOINT_DIR
         ckpt.mkdir(exist_ok=True)
+        meta = json.dumps({"step": self.step, "t": self.state.t,
+                           "fluid_time_name": fluid_time_name, "fluid_work": self.fluid_work})
         arrays = {"u": self.state.u, "v": self.state.v, "a": self.state.a,
                   "forces": self._forces_array(self.loads),
-                  "previous": np.array(self.previous[-3:])}
+                  "previous": np.array(self.previous[-3:]), "meta": np.array(meta)}
         arrays |= {f"qn_{k}": v for k, v in self.accelerator.state().items()}
         tmp = ckpt / "state.tmp.npz"
         np.savez(tmp, **arrays)
-        os.replace(tmp, ckpt / "state.npz")
-        meta = {"step": self.step, "t": self.state.t, "fluid_time_name": fluid_time_name,
-                "fluid_work": self.fluid_work}
-        (ckpt / "step.tmp").write_text(json.dumps(meta))
+        os.replace(tmp, ckpt / CHECKPOINT_FILE)
+        (ckpt / "step.tmp").write_text(meta)
         os.replace(ckpt / "step.tmp", ckpt / "step.json")
 
     def _load_checkpoint(self) -> None:
-        ckpt = self.out / CHECKPOINT_DIR
-        meta = json.loads((ckpt / "step.json").read_text())
-        data = np.load(ckpt / "state.npz")
+        data = np.load(self.out / CHECKPOINT_DIR / CHECKPOINT_FILE)
+        meta = json.loads(str(data["meta"]))
         self.step = int(meta["step"])
         self.fluid_work = float(meta["fluid_work"])
         self.state = SolidState(data["u"], data["v"], data["a"], float(meta["t"]))
@@ -175,6 +176,10 @@ class CoupledRun:
         self.runner.resume(meta["fluid_time_name"], self.step)
         # Rows after the checkpoint (a kill between row and checkpoint) are redone.
         self.history.truncate(self.step + 1)
+        interval = self.scene.numerics.vtu_interval
+        if interval:
+            for step in range(0, self.step + 1, interval):
+                self.series.adopt(step, step * self.scene.time_step)
         log.info("resuming at step %d (t = %.6g s)", self.step, self.state.t)
 
     @staticmethod

@@ -45,6 +45,13 @@ class VtuSeries:
         self._write_pvd()
         return self.directory / rel
 
+    def adopt(self, step: int, t: float) -> None:
+        """List a file an earlier (interrupted) run wrote, if it is there."""
+        rel = f"{self.name}/step_{step:05d}.vtu"
+        if (self.directory / rel).exists():
+            self.entries[step] = (t, rel)
+            self._write_pvd()
+
     def _write_pvd(self) -> None:
         rows = "\n".join(f'    <DataSet timestep="{t:.9g}" file="{f}"/>'
                          for _, (t, f) in sorted(self.entries.items()))

@@ -20,7 +20,7 @@ from orchestrator.scene import load_scene
 pytestmark = pytest.mark.openfoam
 
 SETTINGS = ["numerics.mesh=draft", "numerics.steps_per_cycle=24", "numerics.cycles=0.25",
-            "numerics.vtu_interval=0"]
+            "numerics.vtu_interval=2"]
 
 
 def scene(*extra):
@@ -88,6 +88,8 @@ def test_a_killed_run_resumes_to_the_same_results(reference_run, tmp_path):
     assert done.returncode == 0, done.stderr
     a, b = read(reference_run), read(out)
     np.testing.assert_array_equal(b["step"], np.arange(7))
+    pvd = (out / "solid.pvd").read_text()
+    assert [pvd.count(f"step_{k:05d}.vtu") for k in range(7)] == [1, 0, 1, 0, 1, 0, 1]
     for key in ("stress_avg", "p_center", "cavity_volume", "exit_flow_rate", "fluid_work"):
         scale = np.nanmax(np.abs(a[key]))
         np.testing.assert_allclose(b[key], a[key], rtol=0, atol=1e-6 * scale, err_msg=key)
