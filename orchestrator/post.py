@@ -36,6 +36,15 @@ def cycle_figures(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, Any]:
         "energy_units": "J/m^3 of cell volume",
         "steady_cycle": [ce.t_start, ce.t_end],
     }
+    if "fluid_work" in h:
+        # Over the cycle the boundary work goes into the fluid or into stored energy.
+        g = scene.geometry
+        volume = 0.25 * g.cell_width * g.cell_height * g.tube_half_length
+        i0, i1 = cyc.start, len(h["t"]) - 1
+        to_fluid = (h["fluid_work"][i1] - h["fluid_work"][i0]) / volume
+        stored = (h["strain_energy"][i1] - h["strain_energy"][i0]) / volume
+        out["fluid_dissipation"] = to_fluid
+        out["energy_balance_error"] = (ce.energy_dissipated - stored - to_fluid) / ce.energy_input
     for key, col, sign in (("max_p_center", "p_center", 1), ("max_v_exit", "v_exit", 1),
                            ("closure_mid", "closure_mid", 1), ("closure_exit", "closure_exit", 1)):
         if col in h:

@@ -151,3 +151,17 @@ def test_constant_relaxation_agrees_too(reference_run, tmp_path):
     CoupledRun(scene("coupling.method=constant", "coupling.relaxation=0.1",
                      "coupling.max_iterations=300"), tmp_path).run(progress=False)
     _agree(tmp_path, reference_run, 1e-4)
+
+
+def test_energy_balance_over_the_steady_cycle(tmp_path):
+    """1.5 cycles at 24 steps per cycle: the loop area equals the work given to the fluid
+    (its viscous dissipation; kinetic energy is negligible at Re ~ 1e-3) plus the change of
+    stored energy within 3 % of the energy input (measured 1.7e-5); 0 < Sigma < 1."""
+    from orchestrator.post import cycle_figures
+
+    s = scene("numerics.cycles=1.5")
+    CoupledRun(s, tmp_path).run(progress=False)
+    fig = cycle_figures(s, read(tmp_path))
+    assert abs(fig["energy_balance_error"]) < 0.03
+    assert 0.0 < fig["efficiency"] < 1.0
+    assert (tmp_path / "hysteresis.png").stat().st_size > 0
