@@ -45,10 +45,10 @@ def cycle_figures(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, Any]:
         stored = (h["strain_energy"][i1] - h["strain_energy"][i0]) / volume
         out["fluid_dissipation"] = to_fluid
         out["energy_balance_error"] = (ce.energy_dissipated - stored - to_fluid) / ce.energy_input
-    for key, col, sign in (("max_p_center", "p_center", 1), ("max_v_exit", "v_exit", 1),
-                           ("closure_mid", "closure_mid", 1), ("closure_exit", "closure_exit", 1)):
+    for key, col in (("max_p_center", "p_center"), ("max_v_exit", "v_exit"),
+                     ("closure_mid", "closure_mid"), ("closure_exit", "closure_exit")):
         if col in h:
-            out[key] = _finite_max(sign * h[col][cyc])
+            out[key] = _finite_max(h[col][cyc])
     return out
 
 
