@@ -96,9 +96,10 @@ def test_a_killed_run_resumes_to_the_same_results(reference_run, tmp_path):
 
 
 def test_divergence_stops_with_history_and_keeps_finished_steps(tmp_path):
-    """Constant relaxation 1.0 cannot converge this stiff coupling: the run stops with the
-    residual history and where the logs are; finished rows and summary.json remain."""
-    s = scene("coupling.method=constant", "coupling.relaxation=1.0", "coupling.max_iterations=6")
+    """Plain Picard (relaxation 1) needs 6-12 iterations per step here (measured); capped at
+    3 it does not converge in step 1: the run stops with the residual history and where the
+    logs are; the finished rows and summary.json remain."""
+    s = scene("coupling.method=constant", "coupling.relaxation=1.0", "coupling.max_iterations=3")
     with pytest.raises(RunFailed) as err:
         CoupledRun(s, tmp_path).run(progress=False)
     msg = str(err.value)
@@ -144,12 +145,11 @@ def test_aitken_and_iqn_ils_agree_within_the_coupling_tolerance(reference_run, t
     assert read(tmp_path)["coupling_iterations"][1:].mean() > read(reference_run)["coupling_iterations"][1:].mean()
 
 
-@pytest.mark.slow
 def test_constant_relaxation_agrees_too(reference_run, tmp_path):
-    """Constant relaxation 0.1 contracts by ~0.9 per iteration here (0.5 diverges): about
-    90 iterations per step, to the same result within 1e-4."""
-    CoupledRun(scene("coupling.method=constant", "coupling.relaxation=0.1",
-                     "coupling.max_iterations=300"), tmp_path).run(progress=False)
+    """Constant relaxation 0.5 (11-16 iterations per step here, measured) converges to the
+    same result within 1e-4."""
+    CoupledRun(scene("coupling.method=constant", "coupling.relaxation=0.5",
+                     "coupling.max_iterations=100"), tmp_path).run(progress=False)
     _agree(tmp_path, reference_run, 1e-4)
 
 
