@@ -165,3 +165,25 @@ def test_energy_balance_over_the_steady_cycle(tmp_path):
     assert abs(fig["energy_balance_error"]) < 0.03
     assert 0.0 < fig["efficiency"] < 1.0
     assert (tmp_path / "hysteresis.png").stat().st_size > 0
+
+
+def test_stiff_tube_reduces_to_lubrication_squeeze_flow(tmp_path):
+    """Tube 1000x stiffer (E = 2e12 Pa) and A/H = -1e-4: the wall moves as the solid's
+    kinematics dictate (the fluid cannot push it back) and the cavity barely changes shape,
+    so the centre pressure is lubrication theory's p(z) = R' q (L^2 - z^2)/2, with R' the
+    exact duct resistance of the undeformed slot and q the area loss rate (exit flow / L),
+    within 3 % every step (the fluid issue's squeeze tolerance; measured -1.3 .. -1.8 %, the
+    draft mesh's 5 cells across the half gap make the flow ~2 % easy)."""
+    from foam_case.analytic import squeeze_centre_pressure
+
+    s = scene("tube.E=2e12", "loading.amplitude_ratio=-1e-4")
+    run = CoupledRun(s, tmp_path)
+    run.run(progress=False)
+    h = read(tmp_path)
+    sec, length = run.meshes.section, s.geometry.tube_half_length
+    centres = run.runner.case.mesh.cell_centres()
+    z_probe = centres[np.argmin(np.linalg.norm(centres, axis=1)), 2]  # where p_center is read
+    q = h["exit_flow_rate"][1:] / length
+    theory = np.array([squeeze_centre_pressure(sec.half_gap, sec.cavity_half_height, s.fluid.mu,
+                                               qk, length) for qk in q]) * (1 - (z_probe / length) ** 2)
+    np.testing.assert_allclose(h["p_center"][1:], theory, rtol=0.03)
