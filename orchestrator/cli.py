@@ -117,6 +117,27 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import POINTS_DIR, SweepError, load_sweep, run_sweep
+
+    if args.scheduler:
+        raise SweepError(f"--scheduler {args.scheduler}: Dask distributed sweeps are not "
+                         "implemented yet; leave out --scheduler to use the local process pool")
+    sweep = load_sweep(args.sweep)
+    print(f"sweep {sweep.name}: {len(sweep.points)} points, all valid; runs in "
+          f"{args.out / POINTS_DIR}/<id>, {args.workers} at a time")
+    try:
+        outcome = run_sweep(sweep, args.out, workers=args.workers, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"macfsi: sweep interrupted; {args.out / 'results.csv'} holds the points done so "
+              "far; rerun the same command to continue", file=sys.stderr)
+        return 130
+    print(f"{len(outcome.ran)} points run, {len(outcome.skipped)} already finished, "
+          f"{len(outcome.failed)} not finished{': ' + ', '.join(outcome.failed) if outcome.failed else ''}")
+    print(f"results: {outcome.results_path}")
+    return 1 if outcome.failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="macfsi", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -152,6 +173,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_solid)
+
+    p = sub.add_parser("sweep", help="run the points of a sweep file (a grid over scene keys)")
+    p.add_argument("sweep", type=Path, help="sweep TOML file (see orchestrator/sweep.py)")
+    p.add_argument("--out", type=Path, required=True, help="sweep directory")
+    p.add_argument("--workers", type=int, default=1, help="points run at a time (default 1)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler (not yet implemented)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
     return parser
 
 
