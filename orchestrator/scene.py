@@ -202,8 +202,8 @@ def _check_field(key: str, value: Any, meta: Mapping[str, Any]) -> Any:
     return value
 
 
-def _parse_override(text: str) -> tuple[list[str], Any]:
-    """``"fluid.mu=2.0"`` -> (["fluid", "mu"], 2.0); the value is read as TOML, else as a string."""
+def _parse_override(text: str) -> tuple[str, Any]:
+    """``"fluid.mu=2.0"`` -> ("fluid.mu", 2.0); the value is read as TOML, else as a string."""
     if "=" not in text:
         raise SceneError(f"override {text!r} is not of the form key.path=value")
     key, raw = (s.strip() for s in text.split("=", 1))
@@ -211,7 +211,21 @@ def _parse_override(text: str) -> tuple[list[str], Any]:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw
-    return key.split("."), value
+    return key, value
+
+
+def set_key(raw: dict[str, Any], key: str, value: Any) -> None:
+    """Put ``value`` at the dotted scene key ``key`` ("name" or "section.name") of ``raw``."""
+    parts = key.split(".")
+    if len(parts) == 1:
+        raw[key] = value
+    elif len(parts) == 2:
+        section = raw.setdefault(parts[0], {})
+        if not isinstance(section, dict):
+            raise SceneError(f"{key}: {parts[0]} is not a section")
+        section[parts[1]] = value
+    else:
+        raise SceneError(f"{key}: scene keys are section.name (two levels)")
 
 
 def scene_from_dict(data: Mapping[str, Any], overrides: Sequence[str] = ()) -> Scene:
@@ -224,16 +238,11 @@ def scene_from_dict(data: Mapping[str, Any], overrides: Sequence[str] = ()) -> S
     """
     raw: dict[str, Any] = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in data.items()}
     for text in overrides:
-        path, value = _parse_override(text)
-        if len(path) == 1:
-            raw[path[0]] = value
-        elif len(path) == 2:
-            section = raw.setdefault(path[0], {})
-            if not isinstance(section, dict):
-                raise SceneError(f"override {text!r}: {path[0]} is not a section")
-            section[path[1]] = value
-        else:
-            raise SceneError(f"override {text!r}: keys are section.name (two levels)")
+        key, value = _parse_override(text)
+        try:
+            set_key(raw, key, value)
+        except SceneError as exc:
+            raise SceneError(f"override {text!r}: {exc}") from None
 
     kwargs: dict[str, Any] = {}
     for name, value in raw.items():

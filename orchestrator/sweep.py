@@ -59,7 +59,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from .scene import Scene, SceneError, scene_from_dict, scene_to_dict
+from .scene import Scene, SceneError, scene_from_dict, scene_to_dict, set_key
 from .units import to_si
 
 DERIVED_KEYS = ("omega_mu", "scale")
@@ -151,16 +151,7 @@ def resolve_point(base: Mapping[str, Any], params: Mapping[str, Any], name: str)
     for key, value in params.items():
         if key in DERIVED_KEYS:
             continue
-        parts = key.split(".")
-        if len(parts) == 1:
-            raw[key] = value
-        elif len(parts) == 2:
-            section = raw.setdefault(parts[0], {})
-            if not isinstance(section, dict):
-                raise SceneError(f"{key}: {parts[0]} is not a section")
-            section[parts[1]] = value
-        else:
-            raise SceneError(f"{key}: scene keys are section.name (two levels)")
+        set_key(raw, key, value)
     scene = scene_from_dict(raw)
     if not any(k in params for k in DERIVED_KEYS):
         return scene
@@ -178,6 +169,15 @@ def resolve_point(base: Mapping[str, Any], params: Mapping[str, Any], name: str)
     return scene_from_dict(raw)
 
 
+def _read_toml(path: Path, what: str) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise SweepError(f"{what} {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{what} {path} is not valid TOML: {exc}") from None
+
+
 def load_sweep(path: str | Path) -> Sweep:
     """Read a sweep file and validate the scene of every point (before any run).
 
@@ -187,12 +187,7 @@ def load_sweep(path: str | Path) -> Sweep:
         A malformed sweep file, or an invalid point (the message names it and the key).
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise SweepError(f"sweep file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"sweep file {path} is not valid TOML: {exc}") from None
+    data = _read_toml(path, "sweep file")
     unknown = set(data) - {"base", "name", "set", "grid"}
     if unknown:
         raise SweepError(f"sweep file {path}: unknown keys {sorted(unknown)}; "
@@ -200,13 +195,7 @@ def load_sweep(path: str | Path) -> Sweep:
     if not isinstance(data.get("base"), str):
         raise SweepError(f"sweep file {path}: base = \"scene.toml\" (relative to the sweep "
                          "file) is required")
-    base_path = path.parent / data["base"]
-    try:
-        base = tomllib.loads(base_path.read_text())
-    except FileNotFoundError:
-        raise SweepError(f"sweep file {path}: base scene {base_path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"base scene {base_path} is not valid TOML: {exc}") from None
+    base = _read_toml(path.parent / data["base"], f"sweep file {path}: base scene")
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name:
         raise SweepError(f"sweep file {path}: name = {name!r} must be a non-empty string")
