@@ -63,9 +63,7 @@ class History:
 
     def rows(self) -> list[dict[str, float]]:
         """The rows on disk, as floats (empty cells -> nan)."""
-        with self.path.open(newline="") as f:
-            return [{k: (float(v) if v != "" else float("nan")) for k, v in row.items()}
-                    for row in csv.DictReader(f)]
+        return _read_rows(self.path)
 
     def truncate(self, n_rows: int) -> None:
         """Keep the first ``n_rows`` rows (drop steps a resumed run will redo)."""
@@ -93,13 +91,16 @@ class History:
         return {k: np.array([r[k] for r in rows]) for k in self.columns}
 
 
+def _read_rows(path: Path) -> list[dict[str, float]]:
+    with Path(path).open(newline="") as f:
+        return [{k: (float(v) if v != "" else float("nan")) for k, v in row.items()}
+                for row in csv.DictReader(f)]
+
+
 def read_history(path: str | Path) -> dict[str, np.ndarray]:
     """Every column of a history file as arrays (empty cells -> nan)."""
-    with Path(path).open(newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        return {}
-    return {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
+    rows = _read_rows(Path(path))
+    return {k: np.array([r[k] for r in rows]) for k in rows[0]} if rows else {}
 
 
 def _fmt(value) -> str:

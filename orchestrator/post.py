@@ -38,8 +38,7 @@ def cycle_figures(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, Any]:
     }
     if "fluid_work" in h:
         # Over the cycle the boundary work goes into the fluid or into stored energy.
-        g = scene.geometry
-        volume = 0.25 * g.cell_width * g.cell_height * g.tube_half_length
+        volume = scene.model_volume
         i0, i1 = cyc.start, len(h["t"]) - 1
         to_fluid = (h["fluid_work"][i1] - h["fluid_work"][i0]) / volume
         stored = (h["strain_energy"][i1] - h["strain_energy"][i0]) / volume

@@ -141,6 +141,12 @@ class Scene:
         return self.loading.amplitude_ratio * self.geometry.cell_height
 
     @property
+    def model_volume(self) -> float:
+        """Volume of the modelled quarter cross-section x half length (m^3)."""
+        g = self.geometry
+        return 0.25 * g.cell_width * g.cell_height * g.tube_half_length
+
+    @property
     def period(self) -> float:
         """Load period 2 pi / omega (s)."""
         return 2.0 * math.pi / self.loading.omega

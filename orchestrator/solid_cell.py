@@ -74,7 +74,6 @@ class SolidCell:
         self.interface = FacetSet.from_quads(self.model, mesh.facets["interface"])
         g = self.scene.geometry
         self.top_area = 0.5 * g.cell_width * g.tube_half_length
-        self.volume = 0.25 * g.cell_width * g.cell_height * g.tube_half_length
         self.probe_mid = _side_wall_probe(self.meshes, 0.5 * g.tube_half_length)
         self.probe_exit = _side_wall_probe(self.meshes, g.tube_half_length)
         self.cavity_volume0 = self.cavity_volume(self.initial_state())
