@@ -138,6 +138,19 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if outcome.failed else 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from .report import REPORT_JSON, REPORT_MD, ReportError, write_report
+
+    try:
+        _, text = write_report(args.dir, tolerance=args.tolerance)
+    except ReportError as exc:
+        print(f"macfsi: report: {exc}", file=sys.stderr)
+        return 2
+    print(text, end="")
+    print(f"report: {args.dir / REPORT_MD}, {args.dir / REPORT_JSON}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="macfsi", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -181,6 +194,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler (not yet implemented)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("report", help="similarity checks, plots and tables of a sweep directory")
+    p.add_argument("dir", type=Path, help="sweep directory (made by macfsi sweep)")
+    p.add_argument("--tolerance", type=float, metavar="X",
+                   help="relative RMS tolerance of the similarity checks (default 0.02)")
+    p.set_defaults(func=cmd_report)
     return parser
 
 
