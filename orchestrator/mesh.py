@@ -433,6 +433,55 @@ def build_meshes(cfg: GeometryConfig, level: str = "coarse",
     return meshes
 
 
+@dataclass(frozen=True, eq=False)
+class SectionMeshes:
+    """Meshes of the slice model (plane-strain cross-sections + 1D flow along z).
+
+    Attributes
+    ----------
+    solid : SolidMesh
+        One layer of solid hexes, ``0 <= z <= thickness``; with every z-displacement held
+        at zero it is exactly the plane-strain section.
+    plane : PlaneMesh
+        The cross-section quads (the cavity quads give the duct-flow problem).
+    plane_ids : ndarray, shape (n2,)
+        Solid node ``i < n2`` (face z = 0) and ``i + n2`` (face z = thickness) lie on plane
+        node ``plane_ids[i]``.
+    section : CrossSection
+    level : str
+    z : ndarray, shape (nz + 1,)
+        The flow stations along the tube (m), 0 to L_T, as in the 3D mesh of ``level``.
+    thickness : float
+        Layer thickness (m); per-length results divide by it.
+    """
+
+    solid: SolidMesh
+    plane: PlaneMesh
+    plane_ids: NDArray[np.int64]
+    section: CrossSection
+    level: str
+    z: NDArray[np.float64]
+    thickness: float
+
+
+def build_section_meshes(cfg: GeometryConfig, level: str = "coarse",
+                         z_grading: float = Z_GRADING) -> SectionMeshes:
+    """Build the slice model's meshes with the cross-section and z stations of ``level``."""
+    if level not in LEVELS:
+        raise ValueError(f"mesh level {level!r} is not one of {', '.join(LEVELS)}")
+    lv = LEVELS[level]
+    section = cross_section(cfg)
+    plane = plane_mesh(section, lv)
+    thickness = section.half_gap  # any value: plane strain does not depend on it
+    W2, H2 = 0.5 * cfg.cell_width, 0.5 * cfg.cell_height
+    layer = _extrude(plane, plane.region != CAVITY, np.array([0.0, thickness]), _SOLID_NAMES,
+                     W2, H2)
+    solid = SolidMesh(layer.points, layer.cells, plane.region[plane.region != CAVITY],
+                      layer.faces)
+    return SectionMeshes(solid, plane, layer.plane_ids, section, level,
+                         graded_layers(lv.z, cfg.tube_half_length, z_grading), thickness)
+
+
 # --------------------------------------------------------------------------- checks, output
 
 #: Corner i of a VTK hexahedron and its three edge neighbours in right-handed order.

@@ -1,0 +1,572 @@
+"""The slice model (``numerics.fidelity = "slice"``): plane-strain sections + 1D lubrication flow.
+
+For a long tube (H/L_T small) with a slow, viscous flow (Re small) and a quasi-static
+solid, each cross-section deforms as in plane strain under the lamina's top displacement
+``v`` and its local fluid pressure ``p``, and the fluid flows along the tube as in a duct
+whose cross-section is the deformed cavity (Reynolds lubrication):
+
+* **Sections.** One finite-strain plane-strain solve (same materials, same Q1/P0 elements
+  as the 3D solid, one hex layer with u_z = 0) per ``(v, p)`` gives, per unit length of
+  the quarter section, the cavity area ``a``, the top-face force ``f``, the stored energy
+  ``w``, the side-wall closure and the conductance ``k`` of the deformed cavity: the
+  duct-flow problem ``-lap(phi) = 1`` in the cavity, ``phi = 0`` on the wall, symmetry on
+  x = 0 and y = 0 (scikit-fem, bilinear quads), ``k = int phi dA`` (m^4), so that the
+  quarter's flow rate is ``q = -(k / mu) dp/dz``. The sections are identical along z, so
+  one table over a ``(v, p)`` grid serves every station; it is interpolated by bicubic
+  splines. The solid has no memory (hyperelastic, quasi-static), so the table is exact
+  up to interpolation.
+* **Flow.** Finite volumes on the z stations of the mesh level (graded towards the exit):
+  ``d a(v, p)/dt + dq/dz = 0``, ``p = 0`` at the exit z = L_T, ``q = 0`` at z = 0 (symmetry);
+  backward Euler in time (as the 3D fluid), Newton on the nodal pressures each step.
+
+Outputs are those of ``macfsi run`` (``history.csv``, ``summary.json``, ``hysteresis.png``);
+``slice_table.npz`` keeps the section table. The run checkpoints every step and resumes.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse.linalg
+from scipy.interpolate import RectBivariateSpline
+from tqdm import tqdm
+
+from solid import (FacetSet, FollowerPressure, Loads, NewtonOptions, SolidModel, SolidState,
+                   StaticSolver, jacobian_range, node_dofs, reaction_force, strain_energy)
+from solid import enclosed_volume
+
+from .fsi import CHECKPOINT_DIR, CHECKPOINT_FILE, CLOSURE_LIMIT, RUN_COLUMNS, RunFailed, RunResult, Timers
+from .history import HISTORY_FILE, History
+from .mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
+from .pi_groups import pi_groups
+from .post import HYSTERESIS_FILE, cycle_figures, plot_hysteresis, write_summary
+from .scene import Scene, SceneError, scene_to_dict, write_scene
+from .solid_cell import materials
+
+log = logging.getLogger(__name__)
+# scikit-fem logs every assembly at INFO; a table build does hundreds.
+logging.getLogger("skfem").setLevel(logging.WARNING)
+
+TABLE_FILE = "slice_table.npz"
+#: Bump when the section computation changes: cached tables of other versions are rebuilt.
+TABLE_VERSION = 3
+#: Section table fields (per unit length of the quarter section, SI).
+FIELDS = ("area", "force", "energy", "conductance", "phi_center", "closure", "theta_min", "theta_max")
+#: Grid sizes of the section table: top displacements x pressures (odd: p = 0 is a node).
+N_DISPLACEMENT, N_PRESSURE = 9, 7
+#: Pressure range of the table / estimated peak |p|; the table grows if the run leaves it.
+PRESSURE_MARGIN = 1.6
+MAX_TABLE_GROWTHS = 4
+NEWTON_TOL = 1e-10
+NEWTON_MAX = 30
+
+
+# --------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class SectionState:
+    """One converged section: its solid state and what the flow needs (per unit length)."""
+
+    state: SolidState
+    values: dict[str, float]
+
+
+class CrossSectionModel:
+    """The plane-strain section of the cell under top displacement ``v`` and cavity pressure ``p``.
+
+    Parameters
+    ----------
+    scene : Scene
+    meshes : SectionMeshes
+    """
+
+    def __init__(self, scene: Scene, meshes: SectionMeshes):
+        import skfem
+        from skfem.models.poisson import laplace
+
+        self.scene, self.meshes = scene, meshes
+        m = meshes.solid
+        self.model = SolidModel(m.points, m.hexes, m.region, materials(scene))
+        n = self.model.n_nodes
+        self.top_dofs = node_dofs(m.nodes("top"), [1])
+        fixed = [node_dofs(m.nodes("bottom"), [1]), node_dofs(m.nodes("symmetry_x"), [0]),
+                 node_dofs(m.nodes("outer"), [0]), node_dofs(np.arange(n), [2]), self.top_dofs]
+        self.fixed = np.unique(np.concatenate(fixed))
+        self._top_mask = np.isin(self.fixed, self.top_dofs)
+        self.solver = StaticSolver(self.model, self.fixed,
+                                   NewtonOptions(follower_stiffness="full", max_cuts=6,
+                                                 linear_solver="scipy"))  # tiny systems
+        self.wall = FacetSet.from_quads(self.model, m.facets["interface"])
+        self.length = meshes.thickness
+        self.width = 0.5 * scene.geometry.cell_width
+
+        # Cavity quads with plane-node ids -> local cavity numbering for scikit-fem.
+        plane = meshes.plane
+        quads = plane.quads[plane.region == CAVITY]
+        cav_ids = np.unique(quads)
+        local = np.full(len(plane.points), -1)
+        local[cav_ids] = np.arange(len(cav_ids))
+        self._cav_quads = local[quads]
+        self._cav_points = plane.points[cav_ids]
+        # solid node (face z = 0) of each cavity node on the wall
+        solid_of_plane = np.full(len(plane.points), -1)
+        solid_of_plane[meshes.plane_ids] = np.arange(len(meshes.plane_ids))
+        on_wall = solid_of_plane[cav_ids] >= 0
+        self._wall_cav = np.flatnonzero(on_wall)
+        self._wall_solid = solid_of_plane[cav_ids[on_wall]]
+        self._axis = int(np.argmin(np.linalg.norm(self._cav_points, axis=1)))  # x = y = 0
+        # side-wall nodes (outer half of the wall in x) for the closure measure
+        x = self._cav_points[self._wall_cav, 0]
+        side = x > 0.5 * x.max()
+        self._side_solid, self._side_x = self._wall_solid[side], x[side]
+        # Harmonic extension of the wall displacement into the cavity (reference mesh), with
+        # u_x = 0 on x = 0 and u_y = 0 on y = 0 (symmetry planes).
+        mesh0 = skfem.MeshQuad(self._cav_points.T.copy(), self._cav_quads.T.copy())
+        lap0 = laplace.assemble(skfem.Basis(mesh0, skfem.ElementQuad1())).tocsc()
+        self._extension = []
+        for c in range(2):
+            on_plane = np.flatnonzero(np.isclose(self._cav_points[:, c], 0.0, atol=1e-12))
+            free = np.setdiff1d(np.arange(len(cav_ids)), np.union1d(self._wall_cav, on_plane))
+            lu = scipy.sparse.linalg.splu(lap0[free][:, free].tocsc())
+            self._extension.append((free, lu, lap0[free][:, self._wall_cav]))
+
+    def initial_state(self) -> SolidState:
+        return SolidState.zeros(self.model.n_nodes)
+
+    def solve(self, start: SolidState, v: float, p: float,
+              start_p: float | None = None) -> SectionState:
+        """Equilibrium at top displacement ``v`` (m) and cavity pressure ``p`` (Pa), continued
+        from ``start`` (in equilibrium with ``start_p``).
+
+        Raises
+        ------
+        RuntimeError
+            The solid's Newton did not converge (the message says how far it got).
+        """
+        values = np.where(self._top_mask, v, 0.0)
+        loads = self._loads(p)
+        state, info = self.solver.solve(start, values, loads,
+                                        start_loads=self._loads(start_p if start_p is not None else 0.0))
+        if not info.converged:
+            raise RuntimeError(f"section solve at v = {v:.4g} m, p = {p:.4g} Pa: {info.message}")
+        return SectionState(state, self.observe(state, p))
+
+    def _loads(self, p: float) -> Loads:
+        return Loads(pressures=(FollowerPressure(self.wall, np.full(self.wall.n_facets, p)),))
+
+    def observe(self, state: SolidState, p: float) -> dict[str, float]:
+        """Per-unit-length section values (see :data:`FIELDS`)."""
+        L = self.length
+        force = reaction_force(self.model, state, self.top_dofs, self._loads(p)) / L
+        area = enclosed_volume(self.model, state, self.wall, axis=0) / L
+        u = np.asarray(state.u)
+        closure = float(np.max(-u[self._side_solid, 0] / self._side_x))
+        k, phi_center = self.duct(u[self._wall_solid, :2])
+        theta = jacobian_range(self.model, state)[MATRIX]
+        return {"area": area, "force": force, "energy": strain_energy(self.model, state) / L,
+                "conductance": k, "phi_center": phi_center, "closure": closure,
+                "theta_min": theta["min_theta"], "theta_max": theta["max_theta"]}
+
+    def duct(self, wall_displacement: np.ndarray) -> tuple[float, float]:
+        """Conductance ``k = int phi dA`` (m^4) and ``phi`` on the axis (m^2) of the deformed cavity.
+
+        ``wall_displacement``: (n_wall, 2) x, y displacements of the cavity wall nodes (m);
+        interior nodes follow by harmonic extension.
+        """
+        import skfem
+        from skfem.models.poisson import laplace, unit_load
+
+        disp = np.zeros_like(self._cav_points)
+        disp[self._wall_cav] = wall_displacement
+        for c, (free, lu, coupling) in enumerate(self._extension):
+            disp[free, c] = lu.solve(-(coupling @ wall_displacement[:, c]))
+        mesh = skfem.MeshQuad((self._cav_points + disp).T.copy(), self._cav_quads.T.copy())
+        basis = skfem.Basis(mesh, skfem.ElementQuad1(), intorder=3)
+        A, b = laplace.assemble(basis), unit_load.assemble(basis)
+        phi = skfem.solve(*skfem.condense(A, b, D=self._wall_cav))
+        return float(b @ phi), float(phi[self._axis])
+
+
+# --------------------------------------------------------------------------- the table
+@dataclass
+class SectionTable:
+    """Section values on a grid of top displacements ``v`` (m) x pressures ``p`` (Pa).
+
+    ``values[name]`` has shape (len(v), len(p)); ``failed`` marks grid points whose section
+    solve did not converge (their values are extrapolated along p; closure is set to 1).
+    """
+
+    v: np.ndarray
+    p: np.ndarray
+    values: dict[str, np.ndarray]
+    failed: np.ndarray
+    build_time_s: float = 0.0
+    _splines: dict = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def build(cls, section: CrossSectionModel, v_max: float, p_max: float,
+              n_v: int | None = None, n_p: int | None = None) -> "SectionTable":
+        """Solve every grid point, continuing along v at p = 0 and from there along +-p
+        (``n_v`` x ``n_p`` points; default :data:`N_DISPLACEMENT` x :data:`N_PRESSURE`)."""
+        start = time.perf_counter()
+        n_v, n_p = n_v or N_DISPLACEMENT, n_p or N_PRESSURE
+        v = np.linspace(0.0, v_max, n_v)
+        p = np.linspace(-p_max, p_max, n_p)
+        mid = n_p // 2
+        values = {name: np.full((n_v, n_p), np.nan) for name in FIELDS}
+        failed = np.zeros((n_v, n_p), bool)
+        base = section.initial_state()
+        for i, vi in enumerate(v):
+            base = section.solve(base, vi, 0.0).state  # the dry section must converge
+            for order in (range(mid, n_p), range(mid - 1, -1, -1)):
+                state, p_prev = base, 0.0
+                for j in order:  # outward from p = 0; past a failure every point fails
+                    try:
+                        sec = section.solve(state, vi, p[j], p_prev)
+                    except RuntimeError as exc:
+                        log.info("section table: %s", exc)
+                        failed[i, list(order)[list(order).index(j):]] = True
+                        break
+                    state, p_prev = sec.state, p[j]
+                    for name in FIELDS:
+                        values[name][i, j] = sec.values[name]
+        _fill_failed(values, failed)
+        if v[-1] < v[0]:  # compression: store v ascending for the splines
+            v, failed = v[::-1].copy(), failed[::-1].copy()
+            values = {k: a[::-1].copy() for k, a in values.items()}
+        return cls(v, p, values, failed, time.perf_counter() - start)
+
+    def spline(self, name: str) -> RectBivariateSpline:
+        if name not in self._splines:
+            self._splines[name] = RectBivariateSpline(self.v, self.p, self.values[name], kx=3, ky=3)
+        return self._splines[name]
+
+    def __call__(self, name: str, v: float, p: np.ndarray, dp: int = 0) -> np.ndarray:
+        """``name`` (or its ``dp``-th p-derivative) at top displacement ``v`` and pressures ``p``."""
+        p = np.asarray(p, float)
+        return self.spline(name).ev(np.full(p.shape, v), p, dy=dp)
+
+    def save(self, path: Path, key: str) -> None:
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, v=self.v, p=self.p, failed=self.failed, key=key, build_time_s=self.build_time_s,
+                 **{f"value_{k}": a for k, a in self.values.items()})
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path, key: str) -> "SectionTable | None":
+        """The table stored at ``path`` if it was built for ``key``, else None."""
+        try:
+            with np.load(path) as d:
+                if str(d["key"]) != key:
+                    return None
+                return cls(d["v"], d["p"], {k: d[f"value_{k}"] for k in FIELDS}, d["failed"],
+                           float(d["build_time_s"]))
+        except (OSError, KeyError, ValueError):
+            return None
+
+
+def _fill_failed(values: dict[str, np.ndarray], failed: np.ndarray) -> None:
+    """Extrapolate failed grid points linearly along p from the two nearest converged ones."""
+    for i in np.flatnonzero(failed.any(axis=1)):
+        ok = np.flatnonzero(~failed[i])
+        for name, a in values.items():
+            if name == "closure":
+                a[i, failed[i]] = 1.0
+                continue
+            lo, hi = ok[:2], ok[-2:]
+            for j in np.flatnonzero(failed[i]):
+                a0, a1 = (lo if j < ok[0] else hi)
+                slope = (a[i, a1] - a[i, a0]) / (a1 - a0) if a1 != a0 else 0.0
+                a[i, j] = a[i, a0] + slope * (j - a0)
+
+
+# --------------------------------------------------------------------------- the flow
+@dataclass(frozen=True)
+class Stations:
+    """Finite-volume stations along the tube: nodes ``z`` (m), control-volume lengths (m)."""
+
+    z: np.ndarray
+
+    @property
+    def h(self) -> np.ndarray:
+        return np.diff(self.z)
+
+    @property
+    def lengths(self) -> np.ndarray:
+        h = self.h
+        return 0.5 * (np.concatenate([[0.0], h]) + np.concatenate([h, [0.0]]))
+
+
+def segment_flow(table: SectionTable, v: float, p: np.ndarray, h: np.ndarray, mu: float):
+    """Flow rates of the quarter between stations (m^3/s) and their derivatives in p_i, p_i+1."""
+    k = table("conductance", v, p)
+    dk = table("conductance", v, p, dp=1)
+    kbar = 0.5 * (k[:-1] + k[1:])
+    grad = (p[1:] - p[:-1]) / h
+    q = -kbar * grad / mu
+    dq_left = (-0.5 * dk[:-1] * grad + kbar / h) / mu
+    dq_right = (-0.5 * dk[1:] * grad - kbar / h) / mu
+    return q, dq_left, dq_right
+
+
+def flow_step(table: SectionTable, stations: Stations, v: float, area_old: np.ndarray,
+              p_guess: np.ndarray, dt: float, mu: float) -> tuple[np.ndarray, int]:
+    """Backward-Euler step of ``d a/dt + dq/dz = 0`` for the nodal pressures (Pa).
+
+    Nodes 0..N-1 are unknown (node N, the exit, has p = 0). Returns the pressures of all
+    nodes and the Newton iterations.
+
+    Raises
+    ------
+    RuntimeError
+        Newton did not converge.
+    """
+    h, L = stations.h, stations.lengths
+    n = len(stations.z) - 1
+    p = np.append(p_guess[:n], 0.0)
+    scale = None
+    for it in range(1, NEWTON_MAX + 1):
+        a = table("area", v, p)
+        da = table("area", v, p, dp=1)
+        q, dql, dqr = segment_flow(table, v, p, h, mu)
+        r = L[:n] * (a[:n] - area_old[:n]) / dt + q - np.concatenate([[0.0], q[:-1]])
+        # tridiagonal Jacobian dr_i/dp_j, j = i-1, i, i+1
+        diag = L[:n] * da[:n] / dt + dql - np.concatenate([[0.0], dqr[:-1]])
+        upper = dqr[:-1]
+        lower = -dql[:-1]
+        ab = np.zeros((3, n))
+        ab[0, 1:], ab[1], ab[2, :-1] = upper, diag, lower
+        dp = scipy.linalg.solve_banded((1, 1), ab, -r)
+        p[:n] += dp
+        scale = scale or max(np.abs(p).max(), 1e-30)
+        if np.abs(dp).max() <= NEWTON_TOL * max(scale, np.abs(p).max()):
+            return p, it
+    raise RuntimeError(f"lubrication Newton did not converge in {NEWTON_MAX} iterations "
+                       f"(last correction {np.abs(dp).max():.3g} Pa)")
+
+
+# --------------------------------------------------------------------------- the run
+def check_slice_scene(scene: Scene) -> None:
+    """Refuse what the slice model cannot represent (before any work)."""
+    if scene.numerics.solid_dynamics != "quasi-static":
+        raise SceneError("numerics.solid_dynamics = 'dynamic' is not available with "
+                         "numerics.fidelity = 'slice' (the slice model is quasi-static); use "
+                         "numerics.fidelity = '3d' or 'auto'")
+
+
+def estimate_peak_pressure(scene: Scene, section: CrossSectionModel, v_max: float) -> float:
+    """A bound on the centre pressure (Pa) for sizing the table.
+
+    The smaller of the rigid-section lubrication pressure for the dry cavity's largest
+    area-loss rate, mu q L^2 / (2 k), and the pressure that keeps the cavity at its rest
+    area at full compression (the fluid cannot leave at all).
+    """
+    s0 = section.solve(section.initial_state(), 0.0, 0.0)
+    s1 = section.solve(s0.state, v_max, 0.0)
+    dp_probe = 1e-3 * scene.matrix.G
+    s2 = section.solve(s1.state, v_max, dp_probe, 0.0)
+    loss = s0.values["area"] - s1.values["area"]
+    compliance = (s2.values["area"] - s1.values["area"]) / dp_probe
+    omega, L = scene.loading.omega, scene.geometry.tube_half_length
+    k = min(s0.values["conductance"], s1.values["conductance"])
+    rate = loss / abs(v_max) * 0.5 * abs(scene.amplitude) * omega  # max |da/dt|
+    p_lub = scene.fluid.mu * rate * L ** 2 / (2.0 * k)
+    p_lock = loss / compliance if compliance > 0 else math.inf
+    return float(min(p_lub, p_lock))
+
+
+class SliceRun:
+    """One slice-model run in directory ``out`` (created, or resumed)."""
+
+    def __init__(self, scene: Scene, out: str | Path, resume: bool = False):
+        check_slice_scene(scene)
+        self.scene = scene
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.timers = Timers()
+        self.meshes = build_section_meshes(scene.geometry, scene.numerics.mesh)
+        self.section = CrossSectionModel(scene, self.meshes)
+        self.stations = Stations(self.meshes.z)
+        self.key = json.dumps(scene_to_dict(scene)["geometry"] | {
+            "mesh": scene.numerics.mesh, "tube": scene_to_dict(scene)["tube"],
+            "matrix": scene_to_dict(scene)["matrix"], "amplitude": scene.amplitude,
+            "version": TABLE_VERSION},
+            sort_keys=True)
+        ckpt = self.out / CHECKPOINT_DIR / CHECKPOINT_FILE
+        resuming = resume and ckpt.exists()
+        if not resuming:
+            write_scene(scene, self.out / "scene.toml")
+        self.history = History(self.out / HISTORY_FILE, RUN_COLUMNS, resume=resuming)
+        self.table = self._table(grow=0)
+        if resuming:
+            with np.load(ckpt) as d:
+                self.step, self.p = int(d["step"]), d["p"].copy()
+                self.fluid_work = float(d["fluid_work"])
+                self.timers.total += float(d["wall_time_s"])
+            self.history.truncate(self.step + 1)
+            log.info("resuming %s at step %d", self.out, self.step)
+        else:
+            self.step, self.fluid_work = 0, 0.0
+            self.p = np.zeros(len(self.stations.z))
+            self._record(0, 0, 0.0)
+            self._save_checkpoint()
+
+    # ------------------------------------------------------------------ table
+    def _table(self, grow: int) -> SectionTable:
+        path = self.out / TABLE_FILE
+        table = SectionTable.load(path, self.key) if grow == 0 else None
+        if table is None:
+            t0 = time.perf_counter()
+            v_max = self.scene.amplitude
+            p_max = PRESSURE_MARGIN * 2.0 ** grow * max(
+                estimate_peak_pressure(self.scene, self.section, v_max), 1e-6 * self.scene.matrix.G)
+            table = SectionTable.build(self.section, v_max, p_max)
+            self.timers.solid += time.perf_counter() - t0
+            self.timers.total += time.perf_counter() - t0
+            table.save(path, self.key)
+            log.info("section table %d x %d, |p| <= %.4g Pa, in %.2f s (%d failed points)",
+                     len(table.v), len(table.p), p_max, table.build_time_s, table.failed.sum())
+        return table
+
+    def _area(self, t: float, p: np.ndarray) -> np.ndarray:
+        return self.table("area", self.scene.top_displacement(t), p)
+
+    # ------------------------------------------------------------------ steps
+    def _advance(self) -> int:
+        scene, dt = self.scene, self.scene.time_step
+        t0, t1 = self.step * dt, (self.step + 1) * dt
+        for grow in range(MAX_TABLE_GROWTHS + 1):
+            area_old = self._area(t0, self.p)
+            p, its = flow_step(self.table, self.stations, scene.top_displacement(t1), area_old,
+                               self.p, dt, scene.fluid.mu)
+            if np.abs(p).max() <= self.table.p[-1]:
+                break
+            if grow == MAX_TABLE_GROWTHS:
+                raise RuntimeError(f"pressure {np.abs(p).max():.4g} Pa leaves the section table "
+                                   f"(|p| <= {self.table.p[-1]:.4g} Pa) after "
+                                   f"{MAX_TABLE_GROWTHS} enlargements")
+            log.info("step %d: |p| = %.4g Pa leaves the section table; enlarging it",
+                     self.step + 1, np.abs(p).max())
+            self.table = self._table(grow + 1)
+        area_new = self._area(t1, p)
+        L = self.stations.lengths
+        self.fluid_work -= float(np.sum(L * 0.5 * (self.p + p) * (area_new - area_old)))
+        self.p = p
+        self.step += 1
+        return its
+
+    def _record(self, its: int, newton: int, wall_time: float) -> None:
+        scene, table = self.scene, self.table
+        t = self.step * scene.time_step
+        v = scene.top_displacement(t)
+        L, p, z = self.stations.lengths, self.p, self.stations.z
+        val = {name: table(name, v, p) for name in FIELDS}
+        g = scene.geometry
+        q_exit = 0.0
+        if self.step > 0:
+            a_prev = table("area", scene.top_displacement(t - scene.time_step), self.p_prev)
+            q_exit = -float(np.sum(L * (val["area"] - a_prev))) / scene.time_step
+        closure = val["closure"]
+        row = {
+            "step": self.step, "t": t, "omega_t": scene.loading.omega * t,
+            "top_displacement": v, "strain": v / (0.5 * g.cell_height),
+            "stress_avg": float(np.sum(L * val["force"])) / (0.5 * g.cell_width * g.tube_half_length),
+            "p_center": float(p[0]),
+            # axial velocity on the axis of the exit section: u = q phi(0, 0) / k
+            "v_exit": q_exit * float(val["phi_center"][-1] / val["conductance"][-1]),
+            "exit_flow_rate": q_exit, "cavity_volume": float(np.sum(L * val["area"])),
+            "fluid_work": self.fluid_work,
+            "closure_mid": float(np.interp(0.5 * g.tube_half_length, z, closure)),
+            "closure_exit": float(closure[-1]),
+            "strain_energy": float(np.sum(L * val["energy"])),
+            "j_min_matrix": float(val["theta_min"].min()), "j_max_matrix": float(val["theta_max"].max()),
+            "newton_iterations": newton, "coupling_iterations": its, "coupling_residual": 0.0,
+            "wall_time_s": wall_time,
+        }
+        self.history.append(row)
+        self.last_row, self.closure = row, closure
+
+    def _save_checkpoint(self) -> None:
+        d = self.out / CHECKPOINT_DIR
+        d.mkdir(exist_ok=True)
+        tmp = d / "state.tmp.npz"
+        np.savez(tmp, step=self.step, p=self.p, fluid_work=self.fluid_work,
+                 wall_time_s=self.timers.total)
+        os.replace(tmp, d / CHECKPOINT_FILE)
+
+    def _check_closure(self) -> None:
+        worst = int(np.argmax(self.closure))
+        if self.closure[worst] >= CLOSURE_LIMIT:
+            row = self.last_row
+            raise RunFailed(
+                f"cavity side walls reach {100 * self.closure[worst]:.0f} % closure at "
+                f"z = {1e3 * self.stations.z[worst]:.3g} mm (omega t = {row['omega_t']:.3f} rad, "
+                f"step {self.step}); contact is not modelled. Finished steps are in "
+                f"{self.history.path}")
+
+    def run(self, progress: bool = True) -> RunResult:
+        scene = self.scene
+        status, reason = "finished", ""
+        bar = tqdm(total=scene.n_steps, initial=self.step, desc=f"{scene.name} (slice)",
+                   unit="step", disable=not progress)
+        try:
+            while self.step < scene.n_steps:
+                start = time.perf_counter()
+                self.p_prev = self.p.copy()
+                its = self._advance()
+                elapsed = time.perf_counter() - start
+                self.timers.fluid += elapsed
+                self.timers.total += elapsed
+                self._record(its, 0, elapsed)
+                self._save_checkpoint()
+                bar.update(1)
+                self._check_closure()
+        except RunFailed as exc:
+            status, reason = "closed", str(exc)
+        except RuntimeError as exc:
+            status, reason = "failed", f"step {self.step + 1}: {exc}"
+        finally:
+            bar.close()
+        summary = self.summarise(status, reason)
+        if status != "finished":
+            raise RunFailed(f"{reason}\nfinished steps: {self.history.path}; summary: "
+                            f"{self.out / 'summary.json'}")
+        return RunResult(self.out, summary, self.history.path, self.timers)
+
+    def summarise(self, status: str, reason: str = "") -> dict:
+        h = self.history.arrays()
+        t = self.table
+        summary: dict = {
+            "status": status, "reason": reason, "steps": int(self.step), "model": "slice",
+            "wall_time_s": self.timers.total,
+            "time_split_s": {"sections": t.build_time_s, "flow": self.timers.fluid,
+                             "other": max(self.timers.total - self.timers.fluid, 0.0)},
+            "mean_coupling_iterations": float(np.nanmean(h["coupling_iterations"][1:]))
+            if len(h["step"]) > 1 else float("nan"),
+            "slice": {"stations": len(self.stations.z), "table_shape": list(t.failed.shape),
+                      "table_pressure_range": [float(t.p[0]), float(t.p[-1])],
+                      "table_failed_points": int(t.failed.sum()),
+                      "section_solid_hexes": len(self.meshes.solid.hexes),
+                      "section_cavity_quads": int((self.meshes.plane.region == CAVITY).sum())},
+            "pi_groups": pi_groups(self.scene).as_dict()}
+        try:
+            summary |= cycle_figures(self.scene, h)
+            plot_hysteresis(self.scene, h, self.out / HYSTERESIS_FILE,
+                            title=f"{self.scene.name} (slice): Sigma = {summary['efficiency']:.4f}")
+        except ValueError as exc:  # less than one full cycle
+            summary["efficiency"] = float("nan")
+            summary["note"] = str(exc)
+        write_summary(self.out, summary)
+        return summary
+
+
+def run_slice(scene: Scene, out: str | Path, resume: bool = False, progress: bool = True) -> RunResult:
+    """Run (or resume) the slice model of ``scene`` in ``out``."""
+    return SliceRun(scene, out, resume).run(progress)

@@ -1,0 +1,187 @@
+"""The slice model: plane-strain sections, duct conductance, 1D lubrication flow, the run.
+
+References: the rectangular-duct series (White, eq. 3-48) for the conductance; the 3D
+solid on the same cross-section mesh for the section (a prismatic cell with u_z = 0 at
+both ends and loads uniform in z is exactly in plane strain); the lubrication squeeze
+solution p(z) = mu q (L^2 - z^2) / (2 k) for the flow; energy and mass balances for the run.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from foam_case.analytic import duct_resistance
+from orchestrator.dry import run_dry_cell
+from orchestrator.history import HISTORY_FILE, read_history
+from orchestrator.mesh import build_section_meshes
+from orchestrator.scene import SceneError, load_scene
+from orchestrator.slice import (FIELDS, CrossSectionModel, SectionTable, SliceRun, Stations,
+                                flow_step, run_slice)
+from orchestrator.fsi import RUN_COLUMNS, RunFailed
+
+SLICE = ["numerics.fidelity=slice"]
+
+
+def scene(*extra):
+    return load_scene("cases/default.toml", SLICE + list(extra))
+
+
+@pytest.fixture(scope="module")
+def section():
+    s = scene()
+    return CrossSectionModel(s, build_section_meshes(s.geometry, "coarse"))
+
+
+def test_rest_conductance_matches_the_duct_series_and_converges():
+    """Undeformed 0.1 x 1.5 mm slot, quarter section: k = mu / R'_quarter within 1 % on the
+    coarse section, 0.4 % on the medium one; the error falls by > 1.7x per level (Q1: h^2)."""
+    s = scene()
+    exact = 1.0 / duct_resistance(0.05e-3, 0.75e-3, 1.0)
+    errors = []
+    for level in ("coarse", "medium", "fine"):
+        sec = CrossSectionModel(s, build_section_meshes(s.geometry, level))
+        k, _ = sec.duct(np.zeros((len(sec._wall_cav), 2)))
+        errors.append(abs(k / exact - 1))
+    assert errors[0] < 0.01 and errors[1] < 0.004, errors
+    assert errors[0] / errors[1] > 1.7 and errors[1] / errors[2] > 1.7, errors
+
+
+def test_deformed_conductance_follows_the_wall(section):
+    """An affine wall motion x -> 0.6 x, y -> 0.9 y makes a 0.06 x 1.35 mm slot: k within 1.5 %
+    of its duct series (the interior follows by harmonic extension)."""
+    wall = section._cav_points[section._wall_cav]
+    k, phi_axis = section.duct(wall * np.array([0.6 - 1.0, 0.9 - 1.0]))
+    exact = 1.0 / duct_resistance(0.6 * 0.05e-3, 0.9 * 0.75e-3, 1.0)
+    assert k == pytest.approx(exact, rel=0.015)
+    # far from the ends the slot flow is plane Poiseuille: phi on the axis = a^2 / 2
+    assert phi_axis == pytest.approx(0.5 * (0.6 * 0.05e-3) ** 2, rel=0.002)
+
+
+def test_section_equals_the_3d_dry_cell(section, tmp_path):
+    """Prismatic cell, u_z = 0 at both ends, no fluid: the 3D solution is plane strain, so the
+    3D dry cell's top force and cavity volume are the section's per-length values x L_T
+    (same elements): within 1e-6 at the first loading steps."""
+    s = scene("numerics.mesh=coarse", "numerics.steps_per_cycle=12", "numerics.cycles=0.25",
+              "numerics.vtu_interval=0")
+    run_dry_cell(s, tmp_path, progress=False)
+    h = read_history(tmp_path / HISTORY_FILE)
+    L, area_top = s.geometry.tube_half_length, 0.5 * s.geometry.cell_width * s.geometry.tube_half_length
+    state = section.initial_state()
+    for v, stress, volume in zip(h["top_displacement"][1:], h["stress_avg"][1:], h["cavity_volume"][1:]):
+        sec = section.solve(state, v, 0.0)
+        state = sec.state
+        assert sec.values["force"] * L / area_top == pytest.approx(stress, rel=1e-6)
+        assert sec.values["area"] * L == pytest.approx(volume, rel=1e-6)
+
+
+def test_pressure_opens_the_cavity_and_pushes_the_top(section):
+    """A cavity pressure increases the cavity area and the (compressive) top force; the
+    linear responses are symmetric in +-p to 1 % at |p| = 0.1 G."""
+    rest = section.solve(section.initial_state(), 0.0, 0.0)
+    p = 0.1 * scene().matrix.G
+    up = section.solve(rest.state, 0.0, p, 0.0).values
+    down = section.solve(rest.state, 0.0, -p, 0.0).values
+    a0 = rest.values["area"]
+    assert up["area"] > a0 > down["area"]
+    assert up["force"] < 0 < down["force"]
+    assert (up["area"] - a0) == pytest.approx(a0 - down["area"], rel=0.01)
+
+
+def _rigid_table(v, q_per_v, k):
+    """Section values of a rigid duct whose area falls linearly with v: a = a0 + q_per_v v."""
+    vv, pp = np.linspace(-1e-4, 1e-4, 5), np.linspace(-1e7, 1e7, 5)
+    values = {name: np.zeros((5, 5)) for name in FIELDS}
+    values["area"] = 1e-8 + q_per_v * np.repeat(vv[:, None], 5, axis=1)
+    values["conductance"][:] = k
+    return SectionTable(vv, pp, values, np.zeros((5, 5), bool))
+
+
+def test_lubrication_squeeze_flow_is_the_parabola():
+    """Rigid duct losing area at q = 2e-7 m^2/s, k = 3e-17 m^4, mu = 4.5 Pa s, L = 10 mm on graded
+    stations: p(z) = mu q (L^2 - z^2) / (2 k) within 1e-9 of p(0) (FV is exact for the
+    parabola), from rest in one backward-Euler step."""
+    L, mu, k, dt = 10e-3, 4.5, 3e-17, 1e-3
+    q_per_v = 5e-4  # m^2 of area per m of v
+    stations = Stations(np.concatenate([[0.0], np.cumsum(np.geomspace(1.0, 0.25, 20))]) /
+                        np.sum(np.geomspace(1.0, 0.25, 20)) * L)
+    table = _rigid_table(None, q_per_v, k)
+    v0, v1 = 0.0, -2e-7 / q_per_v * dt  # area loss rate q = 2e-7 m^2/s
+    a_old = table("area", v0, np.zeros(len(stations.z)))
+    p, its = flow_step(table, stations, v1, a_old, np.zeros(len(stations.z)), dt, mu)
+    exact = mu * 2e-7 * (L ** 2 - stations.z ** 2) / (2 * k)
+    assert np.max(np.abs(p - exact)) < 1e-9 * exact[0]
+    assert its <= 3
+
+
+@pytest.fixture(scope="module")
+def draft_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("slice")
+    s = scene("numerics.mesh=draft", "numerics.steps_per_cycle=24")
+    return s, out, run_slice(s, out, progress=False)
+
+
+def test_slice_run_outputs_like_macfsi_run(draft_run):
+    """history.csv has the coupled run's columns; summary.json and hysteresis.png are written;
+    0 < Sigma < 1."""
+    s, out, result = draft_run
+    h = read_history(out / HISTORY_FILE)
+    assert list(h) == list(RUN_COLUMNS)
+    assert len(h["step"]) == s.n_steps + 1
+    assert (out / "summary.json").exists() and (out / "hysteresis.png").exists()
+    assert result.summary["status"] == "finished" and result.summary["model"] == "slice"
+    assert 0.0 < result.summary["efficiency"] < 1.0
+
+
+def test_slice_run_balances_mass_and_energy(draft_run):
+    """Exit flow = cavity volume loss rate (to 1e-9 of its peak, every step); over the
+    steady cycle boundary work = stored energy change + work on the fluid within 1e-4 of the
+    work put in."""
+    s, out, result = draft_run
+    h = read_history(out / HISTORY_FILE)
+    loss = -np.diff(h["cavity_volume"]) / np.diff(h["t"])
+    q = h["exit_flow_rate"][1:]
+    assert np.max(np.abs(q - loss)) < 1e-9 * np.abs(q).max()
+    assert abs(result.summary["energy_balance_error"]) < 1e-4
+
+
+def test_killed_slice_run_resumes_to_the_same_history(draft_run, tmp_path, monkeypatch):
+    """Interrupted after 10 steps, a resumed run ends with the uninterrupted run's history."""
+    s, out, _ = draft_run
+    calls = {"n": 0}
+    advance = SliceRun._advance
+
+    def dying(self):
+        calls["n"] += 1
+        if calls["n"] > 10:
+            raise KeyboardInterrupt
+        return advance(self)
+
+    monkeypatch.setattr(SliceRun, "_advance", dying)
+    with pytest.raises(KeyboardInterrupt):
+        run_slice(s, tmp_path, progress=False)
+    monkeypatch.setattr(SliceRun, "_advance", advance)
+    assert len(read_history(tmp_path / HISTORY_FILE)["step"]) == 11
+    run_slice(s, tmp_path, resume=True, progress=False)
+    a, b = read_history(out / HISTORY_FILE), read_history(tmp_path / HISTORY_FILE)
+    for key in ("stress_avg", "p_center", "cavity_volume", "fluid_work"):
+        np.testing.assert_allclose(b[key], a[key], rtol=1e-12, atol=1e-300)
+
+
+def test_side_wall_closure_stops_the_run_with_a_diagnosis(tmp_path):
+    """|A/H| = 0.04 squeezes the side walls shut near the exit: the run stops with status
+    'closed', the z and phase of the closure, and every finished step kept."""
+    s = scene("numerics.mesh=draft", "numerics.steps_per_cycle=24", "loading.amplitude_ratio=-0.04")
+    with pytest.raises(RunFailed, match=r"closure at z = .* mm \(omega t = .*contact is not modelled"):
+        run_slice(s, tmp_path, progress=False)
+    summary = read_history(tmp_path / HISTORY_FILE)
+    assert 1 < len(summary["step"]) < s.n_steps
+    assert np.all(summary["closure_exit"][:-1] < 0.95)
+
+
+def test_dynamic_solid_is_refused_before_any_work(tmp_path):
+    """The slice model is quasi-static: solid_dynamics = dynamic is a SceneError naming both keys."""
+    s = scene("numerics.solid_dynamics=dynamic")
+    with pytest.raises(SceneError, match="numerics.solid_dynamics.*numerics.fidelity"):
+        run_slice(s, tmp_path, progress=False)
+    assert not any(tmp_path.iterdir())
