@@ -40,6 +40,10 @@ def cmd_pi(args: argparse.Namespace) -> int:
         if key != "regime":
             print(f"{key:<20} {value:.6g}" if isinstance(value, float) else f"{key:<20} {value}")
     print(f"regime: {groups.regime()}")
+    from .fidelity import choose_fidelity
+
+    choice = choose_fidelity(load_scene(args.scene, args.overrides))
+    print(f"fidelity = auto would run: {choice.model} ({'; '.join(choice.reasons)})")
     return 0
 
 
@@ -94,26 +98,35 @@ def cmd_case(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .fsi import RunFailed, run_coupled
+    from .simulate import RunFailed, run_scene
 
     scene, out, existing = _scene_or_case(args)
     try:
-        result = run_coupled(scene, out, resume=args.resume, progress=not args.quiet,
-                             existing_case=existing)
+        result = run_scene(scene, out, resume=args.resume, progress=not args.quiet,
+                           existing_case=existing)
     except RunFailed as exc:
         print(f"macfsi: run failed: {exc}", file=sys.stderr)
         return 1
     s = result.summary
+    fidelity = s.get("fidelity", {})
+    print(f"model: {fidelity.get('model', '3d')}" + (
+        f" (chosen by fidelity = auto: {'; '.join(fidelity['reasons'])})"
+        if fidelity.get("requested") == "auto" else ""))
     if "energy_dissipated" in s:
         print(f"Sigma = {s['efficiency']:.4f}  (energy dissipated {s['energy_dissipated']:.4g} "
               f"J/m^3 of {s['energy_input']:.4g} J/m^3 put in)")
         print(f"hysteresis loop: {out / 'hysteresis.png'}")
     else:
         print(f"no efficiency: {s.get('note', 'no full cycle')}")
-    print(f"{s['steps']} steps, {s['mean_coupling_iterations']:.2f} coupling iterations per step, "
-          f"{s['wall_time_s']:.0f} s")
-    print(f"summary: {out / 'summary.json'}\nhistory: {result.history_path}\n"
-          f"ParaView: {out / 'fluid' / 'case.foam'} and {out / 'solid.pvd'}")
+    if fidelity.get("model") == "slice":
+        print(f"{s['steps']} steps in {s['wall_time_s']:.1f} s (section table "
+              f"{s['time_split_s']['sections']:.1f} s)")
+    else:
+        print(f"{s['steps']} steps, {s['mean_coupling_iterations']:.2f} coupling iterations per "
+              f"step, {s['wall_time_s']:.0f} s")
+    print(f"summary: {out / 'summary.json'}\nhistory: {result.history_path}")
+    if fidelity.get("model", "3d") == "3d":
+        print(f"ParaView: {out / 'fluid' / 'case.foam'} and {out / 'solid.pvd'}")
     return 0
 
 

@@ -4,15 +4,16 @@
 :mod:`orchestrator.fsi`), ``"slice"`` (plane-strain sections + 1D lubrication flow,
 :mod:`orchestrator.slice`) or ``"auto"`` (the cheapest valid one, chosen by
 :func:`orchestrator.fidelity.choose_fidelity` from the Pi groups and the geometry; the
-choice and its reasons go into ``summary.json``).
+choice and its reasons go into ``summary.json`` under ``"fidelity"``).
 """
 
 from __future__ import annotations
 
-import dataclasses
+import json
 from pathlib import Path
 
 from .fsi import RunFailed, RunResult
+from .post import SUMMARY_FILE, write_summary
 from .scene import Scene
 
 __all__ = ["RunFailed", "RunResult", "run_scene"]
@@ -28,24 +29,35 @@ def run_scene(scene: Scene, out: str | Path, resume: bool = False, progress: boo
         The run stopped (solver failure, coupling divergence, cavity closure); finished
         steps and ``summary.json`` stay in ``out``.
     """
-    choice = None
+    fidelity = {"requested": scene.numerics.fidelity, "model": scene.numerics.fidelity}
     if scene.numerics.fidelity == "auto":
         from .fidelity import choose_fidelity
 
         choice = choose_fidelity(scene)
         scene = choice.apply(scene)
-    if scene.numerics.fidelity == "slice":
-        from .slice import run_slice
+        fidelity = choice.as_dict()
+    try:
+        if scene.numerics.fidelity == "slice":
+            from .slice import run_slice
 
-        result = run_slice(scene, out, resume=resume, progress=progress)
-    else:
-        from .fsi import run_coupled
+            result = run_slice(scene, out, resume=resume, progress=progress)
+        else:
+            from .fsi import run_coupled
 
-        result = run_coupled(scene, out, resume=resume, progress=progress,
-                             existing_case=existing_case)
-    if choice is not None:
-        from .post import write_summary
-
-        result = dataclasses.replace(result, summary=result.summary | {"fidelity": choice.as_dict()})
-        write_summary(result.out, result.summary)
+            result = run_coupled(scene, out, resume=resume, progress=progress,
+                                 existing_case=existing_case)
+    except RunFailed:
+        _record_fidelity(Path(out), fidelity)
+        raise
+    result.summary["fidelity"] = fidelity
+    write_summary(result.out, result.summary)
     return result
+
+
+def _record_fidelity(out: Path, fidelity: dict) -> None:
+    """Add the fidelity record to the summary a failed run left."""
+    try:
+        summary = json.loads((out / SUMMARY_FILE).read_text())
+    except (OSError, ValueError):
+        return
+    write_summary(out, summary | {"fidelity": fidelity})
