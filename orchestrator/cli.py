@@ -131,16 +131,16 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import POINTS_DIR, SweepError, load_sweep, run_sweep
+    from .sweep import POINTS_DIR, load_sweep, run_sweep
 
-    if args.scheduler:
-        raise SweepError(f"--scheduler {args.scheduler}: Dask distributed sweeps are not "
-                         "implemented yet; leave out --scheduler to use the local process pool")
     sweep = load_sweep(args.sweep)
+    where = (f"as Dask tasks on {args.scheduler}" if args.scheduler
+             else f"{args.workers} at a time")
     print(f"sweep {sweep.name}: {len(sweep.points)} points, all valid; runs in "
-          f"{args.out / POINTS_DIR}/<id>, {args.workers} at a time")
+          f"{args.out / POINTS_DIR}/<id>, {where}")
     try:
-        outcome = run_sweep(sweep, args.out, workers=args.workers, progress=not args.quiet)
+        outcome = run_sweep(sweep, args.out, workers=args.workers, progress=not args.quiet,
+                            scheduler=args.scheduler)
     except KeyboardInterrupt:
         print(f"macfsi: sweep interrupted; {args.out / 'results.csv'} holds the points done so "
               "far; rerun the same command to continue", file=sys.stderr)
@@ -204,7 +204,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sweep", type=Path, help="sweep TOML file (see orchestrator/sweep.py)")
     p.add_argument("--out", type=Path, required=True, help="sweep directory")
     p.add_argument("--workers", type=int, default=1, help="points run at a time (default 1)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler (not yet implemented)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the points on the Dask cluster of this scheduler (tcp://host:8786) "
+                        "instead of the local pool; --out must be on a filesystem shared by all "
+                        "workers")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 

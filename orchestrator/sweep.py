@@ -1,4 +1,4 @@
-"""Parameter sweeps: a TOML sweep file -> validated points -> coupled runs in a process pool.
+"""Parameter sweeps: a TOML sweep file -> validated points -> runs in a process pool or on Dask.
 
 Sweep file
 ----------
@@ -31,11 +31,38 @@ in ``[set]``, ``product`` or ``zip`` (each key in one place only), as may two de
 
 Every point's scene is validated before anything runs; errors name the point and the key.
 
+Fidelity
+--------
+Each point runs through :func:`orchestrator.simulate.run_scene`, so at the model its
+``numerics.fidelity`` names: ``"3d"`` (coupled OpenFOAM + solid), ``"slice"`` or ``"auto"``
+(the cheapest valid model, chosen per point; the choice is in its ``summary.json``). A
+sweep picks it for all its points with ``[set] "numerics.fidelity" = "auto"``, or varies
+it like any other key.
+
+Running
+-------
+Locally (the default), ``workers`` spawned processes run one point each at a time.
+With ``scheduler`` (``macfsi sweep ... --scheduler tcp://host:8786``) the points are
+Dask tasks (``dask.distributed``, one task per point) on the workers of that scheduler;
+how many run at once is the number of worker threads, so start the workers with
+``dask worker tcp://host:8786 --nthreads 1`` (one point per process; the worker's nanny
+sets ``OMP_NUM_THREADS`` etc. to 1, and :func:`run_point` does too where unset). The
+workers need macfsi installed and OpenFOAM on their PATH, and **the output directory must
+be on a filesystem that every worker sees at the same absolute path** (the points' case
+directories are written by the workers; a point whose worker cannot see it is recorded
+as an error saying so). An unreachable scheduler stops the sweep before anything is
+written. Both backends share one loop that records each completed point in
+``results.csv``. Ctrl-C cancels the points not yet started; with Dask, the points already
+running go on to their end on their workers (Dask cannot stop a running task), their
+case directories locked meanwhile, so a rerun records such a point as ``busy`` and runs
+it on the following rerun.
+
 Output directory
 ----------------
 ``DIR/points.csv`` (id and parameters), ``DIR/sweep.json`` (each point's resolved scene,
 so that a rerun with a changed sweep file into the same DIR is refused),
-``DIR/points/<id>/`` (each point's run directory, as ``macfsi run`` makes it) and
+``DIR/points/<id>/`` (each point's run directory, as ``macfsi run`` makes it, with an
+empty ``DIR/points/.<id>.lock`` held while it runs) and
 ``DIR/results.csv``: one row per point that has run (finished or failed), rewritten
 atomically (temporary file + ``os.replace``) after each point, so a Ctrl-C or a kill
 always leaves a consistent file. A rerun skips the points whose row says ``finished``;
@@ -44,23 +71,30 @@ the others run again, resuming from their checkpoint when they have one.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import csv
+import fcntl
 import io
 import itertools
 import json
+import logging
 import math
 import multiprocessing
 import os
+import socket
 import time
 import tomllib
+import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 from .scene import Scene, SceneError, scene_from_dict, scene_to_dict, set_key
 from .units import to_si
+
+log = logging.getLogger(__name__)
 
 DERIVED_KEYS = ("omega_mu", "scale")
 POINTS_DIR = "points"
@@ -290,31 +324,113 @@ def _check_directory(sweep: Sweep, out: Path) -> None:
 
 
 # ---------------------------------------------------------------------- running
-def _worker_init() -> None:
-    # Each OpenFOAM process is single-core; keep the solid's BLAS/MKL to one thread too.
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+#: Thread-count variables set to 1 in every worker: each OpenFOAM process is single-core,
+#: and the solid's BLAS/MKL must not start a thread per core in each of N workers.
+SINGLE_THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+#: Default time (s) to wait for a Dask scheduler to answer before giving up.
+CONNECT_TIMEOUT_S = 10.0
+
+#: What a backend yields as each point completes: the point and a call returning its row
+#: (raising when the worker died or the task was lost).
+_Completed = Iterator[tuple[SweepPoint, Callable[[], dict[str, Any]]]]
+_Task = tuple[SweepPoint, str, bool]   # point, absolute case directory, resume
+
+
+def _single_thread_env() -> None:
+    for var in SINGLE_THREAD_ENV:
         os.environ.setdefault(var, "1")
 
 
-def run_point(scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
-    """Run one point in ``case_dir`` (in a worker process); never raises for a failed run.
+def _worker_init() -> None:
+    """Initializer of the local pool's (spawned) worker processes: one thread each."""
+    _single_thread_env()
 
-    Returns status, reason, the summary figures (nan when absent), steps and the wall time
-    of this attempt (s).
+
+@contextlib.contextmanager
+def _point_lock(case: Path) -> Iterator[bool]:
+    """Hold ``points/.<id>.lock`` while a point runs; yields False when another process has it.
+
+    Guards a case directory against two runs at once, e.g. a rerun while a Dask task of an
+    interrupted sweep still runs on its worker (Dask cannot stop a running task).
+    """
+    case.parent.mkdir(parents=True, exist_ok=True)
+    with open(case.parent / f".{case.name}.lock", "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        except OSError as exc:  # a filesystem without locks: run unguarded
+            log.warning("cannot lock %s (%s); running it unguarded", case, exc)
+            yield True
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _run_summary(scene: Scene, case: Path, resume: bool) -> dict[str, Any]:
+    from .fsi import RunFailed
+    from .simulate import run_scene
+
+    try:
+        return run_scene(scene, case, resume=resume, progress=False).summary
+    except RunFailed as exc:
+        try:
+            summary = json.loads((case / "summary.json").read_text())
+        except (OSError, ValueError):
+            summary = {}
+        if summary.get("status", "finished") == "finished":
+            summary = {"status": "failed", "reason": str(exc)}
+        return summary
+
+
+def run_point(scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
+    """Run one point in ``case_dir`` = ``OUT/points/<id>`` (in a worker); never raises.
+
+    The scene runs through :func:`orchestrator.simulate.run_scene`, so at the model its
+    ``numerics.fidelity`` names. Sets the :data:`SINGLE_THREAD_ENV` variables to 1 where
+    unset (Dask's nanny already does so before a worker starts; this also covers the
+    OpenFOAM subprocesses of workers started without one).
+
+    Parameters
+    ----------
+    scene : Scene
+        The point's validated scene.
+    case_dir : str
+        Its run directory, an absolute path inside the sweep directory ``OUT``; ``OUT``
+        must be visible here (a shared filesystem for Dask workers on other machines).
+    resume : bool
+        Continue from the checkpoint in ``case_dir`` (a fresh run when there is none).
+
+    Returns
+    -------
+    dict
+        ``status`` (``finished``, the run's own status such as ``diverged``, ``failed``,
+        ``busy`` when another process is running this point, or ``error``), ``reason``,
+        the :data:`FIGURES` (nan when absent), ``steps`` and ``wall_time_s`` (s) of this
+        attempt.
     """
     start = time.perf_counter()
+    _single_thread_env()
+    case = Path(case_dir)
+    out = case.parent.parent
     try:
-        from .fsi import RunFailed, run_coupled
-
-        try:
-            summary = run_coupled(scene, case_dir, resume=resume, progress=False).summary
-        except RunFailed as exc:
-            try:
-                summary = json.loads((Path(case_dir) / "summary.json").read_text())
-            except (OSError, ValueError):
-                summary = {}
-            if summary.get("status", "finished") == "finished":
-                summary = {"status": "failed", "reason": str(exc)}
+        if not (out / SWEEP_RECORD).exists():
+            summary = {"status": "error",
+                       "reason": f"the sweep directory {out} is not visible on "
+                                 f"{socket.gethostname()}: it must be on a filesystem shared "
+                                 "by every worker, at the same path"}
+        else:
+            with _point_lock(case) as held:
+                if held:
+                    summary = _run_summary(scene, case, resume)
+                else:
+                    summary = {"status": "busy",
+                               "reason": f"{case} is being run by another process (e.g. a "
+                                         "Dask task of an interrupted sweep); rerun when it "
+                                         "has stopped"}
     except Exception as exc:  # any failure of one point is recorded, the sweep goes on
         summary = {"status": "error", "reason": f"{type(exc).__name__}: {exc}"}
     row = {"status": summary.get("status", "error"),
@@ -327,7 +443,75 @@ def run_point(scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
     return row
 
 
-@dataclass
+def _pool_results(tasks: list[_Task], runner: Callable[[Scene, str, bool], dict],
+                  workers: int) -> _Completed:
+    """Run ``tasks`` in a local pool of spawned processes; yield them as they complete."""
+    # spawn: clean workers (no inherited threads or BLAS state from this process)
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)),
+                               mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init)
+    try:
+        futures = {pool.submit(runner, p.scene, case, resume): p for p, case, resume in tasks}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=lambda f: futures[f].id):
+                yield futures[fut], fut.result
+    except BaseException:
+        # Ctrl-C, an error or the consumer stopping: stop the workers now (the points they
+        # were running have checkpoints and resume on the next run).
+        procs = list((pool._processes or {}).values())  # before shutdown clears it
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True)
+
+
+def _dask_results(client: Any, tasks: list[_Task], runner: Callable[[Scene, str, bool], dict],
+                  prefix: str) -> _Completed:
+    """Submit ``tasks`` to a Dask cluster, one task per point; yield them as they complete."""
+    from distributed import as_completed
+
+    futures = []
+    try:
+        by_key = {}
+        for p, case, resume in tasks:
+            fut = client.submit(runner, p.scene, case, resume, key=f"{prefix}-{p.id}", pure=False)
+            by_key[fut.key] = p
+            futures.append(fut)
+        for fut in as_completed(futures, loop=client.loop):
+            yield by_key[fut.key], fut.result
+    except BaseException:
+        # Pending points never start; running ones go on to their end on their workers
+        # (Dask cannot stop a task): their directories stay locked until then.
+        try:
+            client.cancel(futures, force=True)
+        except Exception as exc:
+            log.warning("could not cancel the sweep's Dask tasks: %s", exc)
+        raise
+
+
+def _connect(scheduler: Any, timeout: float) -> tuple[Any, bool]:
+    """The Dask client for ``scheduler`` (an address or a Client) and whether we opened it."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SweepError(f"--scheduler {scheduler}: Dask is not installed "
+                         "(pip install 'dask[distributed]')") from None
+    if isinstance(scheduler, Client):
+        return scheduler, False
+    try:
+        client = Client(scheduler, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise SweepError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler there "
+                         f"within {timeout:g} s ({exc}); start one with `dask scheduler` "
+                         "and workers with `dask worker ADDRESS --nthreads 1`") from None
+    return client, True
+
+
+@dataclass(frozen=True)
 class SweepOutcome:
     out: Path
     ran: list[str]           # ids run this time
@@ -337,71 +521,95 @@ class SweepOutcome:
 
 
 def run_sweep(sweep: Sweep, out: str | Path, workers: int = 1, progress: bool = True,
-              runner: Callable[[Scene, str, bool], dict] = run_point) -> SweepOutcome:
-    """Run every point of ``sweep`` not yet finished in ``out``, ``workers`` at a time.
+              runner: Callable[[Scene, str, bool], dict] = run_point,
+              scheduler: Any = None, connect_timeout: float | None = None) -> SweepOutcome:
+    """Run every point of ``sweep`` not yet finished in ``out``.
 
-    ``results.csv`` is rewritten atomically after each point. Points whose case directory
-    holds a checkpoint are resumed.
+    ``results.csv`` is rewritten atomically after each point (either backend). Points whose
+    case directory holds a checkpoint are resumed.
+
+    Parameters
+    ----------
+    sweep : Sweep
+        The validated sweep (:func:`load_sweep`).
+    out : str or Path
+        The sweep directory; with ``scheduler`` it must be on a filesystem every worker
+        sees at the same absolute path.
+    workers : int
+        Points run at once in the local process pool; not used with ``scheduler`` (there
+        the cluster's worker threads set it).
+    progress : bool
+        Show a progress bar (points) and one line per point that did not finish.
+    runner : callable
+        ``runner(scene, case_dir, resume) -> row``; :func:`run_point` unless a test swaps it.
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address (``"tcp://host:8786"``) or a connected Client: run the
+        points as Dask tasks on its workers instead of the local pool.
+    connect_timeout : float, optional
+        Time (s) to wait for the scheduler to answer; default :data:`CONNECT_TIMEOUT_S`.
+
+    Raises
+    ------
+    SweepError
+        ``workers`` < 1, an unreachable scheduler (before anything is written or run), or
+        ``out`` made by a different sweep.
     """
-    from tqdm import tqdm
-
     if workers < 1:
         raise SweepError(f"--workers = {workers} must be >= 1")
-    out = Path(out)
+    client, own_client = None, False
+    if scheduler is not None:
+        timeout = CONNECT_TIMEOUT_S if connect_timeout is None else connect_timeout
+        client, own_client = _connect(scheduler, timeout)
+    try:
+        return _run_sweep(sweep, Path(out), workers, progress, runner, client)
+    finally:
+        if own_client:
+            client.close()
+
+
+def _run_sweep(sweep: Sweep, out: Path, workers: int, progress: bool,
+               runner: Callable[[Scene, str, bool], dict], client: Any) -> SweepOutcome:
+    from tqdm import tqdm
+
     out.mkdir(parents=True, exist_ok=True)
     _check_directory(sweep, out)
     columns = ("id", *sweep.keys, *RESULT_TAIL)
     rows: dict[str, dict[str, Any]] = read_results(out)
     by_id = {p.id: p for p in sweep.points}
     skipped = [pid for pid, row in rows.items() if row.get("status") == "finished" and pid in by_id]
-    todo = [p for p in sweep.points if p.id not in skipped]
+    tasks = []
+    for p in sweep.points:
+        if p.id not in skipped:
+            case = out.resolve() / POINTS_DIR / p.id   # absolute: workers' cwd may differ
+            tasks.append((p, str(case), (case / "checkpoint" / "state.npz").exists()))
 
     def write() -> None:
         ordered = [rows[p.id] for p in sweep.points if p.id in rows]
         _atomic_write(out / RESULTS_FILE, _csv_text(columns, ordered))
 
     write()
-    bar = tqdm(total=len(sweep.points), initial=len(skipped), desc=sweep.name, unit="point",
-               disable=not progress)
     ran: list[str] = []
-    try:
-        if todo:
-            # spawn: clean workers (no inherited threads or BLAS state from this process)
-            pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)),
-                                       mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_worker_init)
+    if tasks and client is not None:
+        if not client.scheduler_info().get("workers"):
+            log.warning("the Dask scheduler has no workers yet; the points wait for some")
+        prefix = f"{sweep.name}-{uuid.uuid4().hex[:8]}"   # unique per run: no stale results
+        completed = _dask_results(client, tasks, runner, prefix)
+    elif tasks:
+        completed = _pool_results(tasks, runner, workers)
+    else:
+        completed = (done for done in ())
+    with tqdm(total=len(sweep.points), initial=len(skipped), desc=sweep.name, unit="point",
+              disable=not progress) as bar, contextlib.closing(completed):
+        for p, result in completed:
             try:
-                futures = {}
-                for p in todo:
-                    case = out / POINTS_DIR / p.id
-                    resume = (case / "checkpoint" / "state.npz").exists()
-                    futures[pool.submit(runner, p.scene, str(case), resume)] = p
-                pending = set(futures)
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in sorted(done, key=lambda f: futures[f].id):
-                        p = futures[fut]
-                        try:
-                            result = fut.result()
-                        except Exception as exc:  # the worker process died
-                            result = {"status": "error", "reason": f"{type(exc).__name__}: {exc}"}
-                        rows[p.id] = {"id": p.id} | p.params | result
-                        ran.append(p.id)
-                        write()
-                        bar.update(1)
-                        if result["status"] != "finished":
-                            bar.write(f"{p.id}: {result['status']}: {result['reason'][:200]}")
-            except BaseException:
-                # Ctrl-C or an error here: stop the workers now (the points they were running
-                # have checkpoints and resume on the next run); results.csv is consistent.
-                procs = list((pool._processes or {}).values())  # before shutdown clears it
-                pool.shutdown(wait=False, cancel_futures=True)
-                for proc in procs:
-                    proc.terminate()
-                raise
-            finally:
-                pool.shutdown(wait=True)
-    finally:
-        bar.close()
+                row = result()
+            except Exception as exc:  # the worker process died, or the task was lost
+                row = {"status": "error", "reason": f"{type(exc).__name__}: {exc}"}
+            rows[p.id] = {"id": p.id} | p.params | row
+            ran.append(p.id)
+            write()
+            bar.update(1)
+            if row["status"] != "finished":
+                bar.write(f"{p.id}: {row['status']}: {row['reason'][:200]}")
     failed = [p.id for p in sweep.points if rows.get(p.id, {}).get("status") != "finished"]
     return SweepOutcome(out, ran, skipped, failed, out / RESULTS_FILE)

@@ -1,17 +1,24 @@
-"""Sweeps: grid expansion, derived keys, validation before any run, results.csv, reruns.
+"""Sweeps: grid expansion, derived keys, validation before any run, results.csv, reruns,
+the local process pool and a Dask cluster, the reference-study sweep files.
 
 The runs use the draft mesh and a quarter cycle at 24 steps per cycle (6 steps, ~10 s a
 point), so no point has a full cycle: efficiency is nan, recorded as such.
 """
 
 import csv
+import fcntl
 import math
+import re
+import socket
+import time
 from pathlib import Path
 
 import pytest
 
+from orchestrator import sweep as sweep_module
 from orchestrator.cli import main
-from orchestrator.sweep import SweepError, load_sweep, read_results, run_sweep
+from orchestrator.sweep import (FIGURES, SweepError, _point_lock, load_sweep, read_results,
+                                run_point, run_sweep)
 
 BASE = Path("cases/default.toml").resolve()
 DRAFT = """
@@ -89,11 +96,90 @@ def test_invalid_points_are_rejected_before_any_run(tmp_path, body, words):
     assert not (tmp_path / "out").exists()
 
 
-def test_scheduler_option_says_not_yet(tmp_path, capsys):
-    """--scheduler (Dask) is not implemented: a clear error naming the option, exit 2."""
+def test_reference_study_sweep_files_are_valid():
+    """cases/similarity.toml: A/H = -0.0125, omega = 20, 100, 200 pi rad/s (outer) x the
+    same five omega*mu = 10 ... 200 pi Pa at each (mu = omega_mu / omega), fidelity auto.
+    cases/scaling_pair.toml: A/H = -0.01, omega = 100 pi; (E, G, mu) = (2000 MPa, 10 MPa,
+    1 Pa s) and 0.75 times that, fidelity 3d. cases/efficiency_map.toml: A/H = -0.0025 ...
+    -0.0150 (outer) x omega*mu = 10 pi ... 200 pi Pa in steps of 10 pi at omega = 100 pi,
+    fidelity auto. Values to 1e-12 relative (units conversion only)."""
+    pi, tol = math.pi, 1e-12
+    s = load_sweep("cases/similarity.toml")
+    assert len(s.points) == 15 and s.keys == ("loading.omega", "omega_mu")
+    omegas = [p.scene.loading.omega for p in s.points]
+    assert omegas == pytest.approx([w * pi for w in (20, 100, 200) for _ in range(5)], rel=tol)
+    omega_mu = [p.scene.loading.omega * p.scene.fluid.mu for p in s.points]
+    assert omega_mu == pytest.approx([m * pi for m in (10, 50, 90, 150, 200)] * 3, rel=tol)
+    assert {(p.scene.loading.amplitude_ratio, p.scene.numerics.fidelity) for p in s.points} \
+        == {(-0.0125, "auto")}
+
+    s = load_sweep("cases/scaling_pair.toml")
+    got = [(p.scene.tube.E, p.scene.matrix.G, p.scene.fluid.mu) for p in s.points]
+    assert got == [pytest.approx((2e9, 1e7, 1.0), rel=tol),
+                   pytest.approx((1.5e9, 7.5e6, 0.75), rel=tol)]
+    for p in s.points:
+        assert p.scene.loading.amplitude_ratio == -0.01 and p.scene.numerics.fidelity == "3d"
+        assert p.scene.loading.omega == pytest.approx(100 * pi, rel=tol)
+
+    s = load_sweep("cases/efficiency_map.toml")
+    assert len(s.points) == 6 * 20 and s.keys == ("loading.amplitude_ratio", "omega_mu")
+    amps = [p.scene.loading.amplitude_ratio for p in s.points]
+    assert amps == pytest.approx([-0.0025 * i for i in range(1, 7) for _ in range(20)], rel=tol)
+    omega_mu = [p.scene.loading.omega * p.scene.fluid.mu for p in s.points]
+    assert omega_mu == pytest.approx([10 * k * pi for k in range(1, 21)] * 6, rel=tol)
+    assert [p.scene.loading.omega for p in s.points] == pytest.approx([100 * pi] * 120, rel=tol)
+    assert {p.scene.numerics.fidelity for p in s.points} == {"auto"}
+
+
+def unused_address():
+    """tcp://127.0.0.1:PORT where nothing listens (a port just bound and released)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+
+
+def test_unreachable_scheduler_stops_the_sweep_before_any_point(tmp_path, monkeypatch, capsys):
+    """Nothing listens at the scheduler address: SweepError naming the address once the
+    connect timeout (1 s here) has passed, before any point runs or anything is written;
+    `macfsi sweep --scheduler ADDRESS` exits 2 with the address on stderr."""
+    address = unused_address()
+    s = load_sweep(sweep_file(tmp_path, '[grid.product]\n"fluid.mu" = [2.0, 4.5]\n'))
+    calls = []
+    start = time.perf_counter()
+    with pytest.raises(SweepError, match=re.escape(address)) as err:
+        run_sweep(s, tmp_path / "out", progress=False, runner=lambda *a: calls.append(a),
+                  scheduler=address, connect_timeout=1.0)
+    assert "cannot connect" in str(err.value) and time.perf_counter() - start < 10
+    assert calls == [] and not (tmp_path / "out").exists()
+    monkeypatch.setattr(sweep_module, "CONNECT_TIMEOUT_S", 1.0)
     path = sweep_file(tmp_path, "")
-    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--scheduler", "tcp://x:8786"]) == 2
-    assert "--scheduler" in capsys.readouterr().err
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--scheduler", address]) == 2
+    assert address in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_point_being_run_elsewhere_is_not_run_again(tmp_path):
+    """While another process holds a point's lock (e.g. a Dask task of an interrupted sweep
+    still running it), run_point does not touch its directory: status busy, naming it."""
+    (tmp_path / "sweep.json").write_text("{}")
+    case = tmp_path / "points" / "p0000"
+    scene = load_sweep(sweep_file(tmp_path, "")).points[0].scene
+    with _point_lock(case) as held:
+        assert held
+        row = run_point(scene, str(case), resume=False)
+    assert row["status"] == "busy" and str(case) in row["reason"]
+    assert not case.exists()
+
+
+def test_a_worker_without_the_sweep_directory_records_an_error(tmp_path):
+    """A worker that does not see OUT (no shared filesystem) runs nothing and says why."""
+    case = tmp_path / "elsewhere" / "points" / "p0000"
+    scene = load_sweep(sweep_file(tmp_path, "")).points[0].scene
+    row = run_point(scene, str(case), resume=False)
+    assert row["status"] == "error"
+    assert "not visible" in row["reason"] and "shared by every worker" in row["reason"]
+    assert not (tmp_path / "elsewhere").exists()
+    assert all(math.isnan(row[k]) for k in FIGURES)
 
 
 # ---------------------------------------------------------------------- runs
@@ -125,6 +211,43 @@ def test_two_point_sweep_runs_and_writes_results(product_sweep):
         assert (out / "points" / pid / "summary.json").exists()
     with open(out / "points.csv") as fh:
         assert list(csv.reader(fh)) == [["id", "fluid.mu"], ["p0000", "2.0"], ["p0001", "4.5"]]
+
+
+@openfoam
+def test_dask_cluster_gives_the_results_of_the_process_pool(product_sweep, tmp_path):
+    """The same sweep on a local Dask cluster (2 worker processes of 1 thread, reached by
+    its address as `--scheduler` does) as on the process pool: both points finished, the
+    same steps, the same figures and every history value of every step equal to 1e-9
+    relative (the runs are deterministic: measured bit-identical); the workers run with
+    OMP/MKL/OpenBLAS threads = 1. ~20 s on an idle 2-core machine."""
+    import numpy as np
+    from distributed import Client, LocalCluster
+
+    from orchestrator.history import read_history
+
+    path, pool_out = product_sweep
+    out = tmp_path / "dask"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        outcome = run_sweep(load_sweep(path), out, progress=False,
+                            scheduler=cluster.scheduler_address)
+        with Client(cluster.scheduler_address, set_as_default=False) as client:
+            env = client.run(lambda: [sweep_module.os.environ.get(v)
+                                      for v in sweep_module.SINGLE_THREAD_ENV])
+    assert sorted(outcome.ran) == ["p0000", "p0001"] and outcome.failed == []
+    assert list(env.values()) == [["1"] * 3] * 2
+    pool_rows, dask_rows = read_results(pool_out), read_results(out)
+    assert list(dask_rows) == list(pool_rows) == ["p0000", "p0001"]
+    for pid in pool_rows:
+        a, b = pool_rows[pid], dask_rows[pid]
+        assert (b["status"], b["steps"], b["fluid.mu"]) == (a["status"], a["steps"], a["fluid.mu"])
+        for key in FIGURES:
+            assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-9, nan_ok=True), key
+        ha = read_history(pool_out / "points" / pid / "history.csv")
+        hb = read_history(out / "points" / pid / "history.csv")
+        for key in ha:
+            if key != "wall_time_s":
+                np.testing.assert_allclose(hb[key], ha[key], rtol=1e-9, atol=0, err_msg=key)
 
 
 @openfoam
