@@ -57,7 +57,7 @@ logging.getLogger("skfem").setLevel(logging.WARNING)
 
 TABLE_FILE = "slice_table.npz"
 #: Bump when the section computation changes: cached tables of other versions are rebuilt.
-TABLE_VERSION = 3
+TABLE_VERSION = 4
 #: Section table fields (per unit length of the quarter section, SI).
 FIELDS = ("area", "force", "energy", "conductance", "phi_center", "closure", "theta_min", "theta_max")
 #: Grid sizes of the section table: top displacements x pressures (odd: p = 0 is a node).
@@ -101,7 +101,7 @@ class CrossSectionModel:
         self.fixed = np.unique(np.concatenate(fixed))
         self._top_mask = np.isin(self.fixed, self.top_dofs)
         self.solver = StaticSolver(self.model, self.fixed,
-                                   NewtonOptions(follower_stiffness="full", max_cuts=6,
+                                   NewtonOptions(follower_stiffness="full", max_cuts=4,
                                                  linear_solver="scipy"))  # tiny systems
         self.wall = FacetSet.from_quads(self.model, m.facets["interface"])
         self.length = meshes.thickness
@@ -224,7 +224,12 @@ class SectionTable:
         failed = np.zeros((n_v, n_p), bool)
         base = section.initial_state()
         for i, vi in enumerate(v):
-            base = section.solve(base, vi, 0.0).state  # the dry section must converge
+            try:
+                base = section.solve(base, vi, 0.0).state
+            except RuntimeError as exc:  # e.g. the side walls touch: so do all larger |v|
+                log.info("section table: %s", exc)
+                failed[i:] = True
+                break
             for order in (range(mid, n_p), range(mid - 1, -1, -1)):
                 state, p_prev = base, 0.0
                 for j in order:  # outward from p = 0; past a failure every point fails
@@ -273,18 +278,23 @@ class SectionTable:
 
 
 def _fill_failed(values: dict[str, np.ndarray], failed: np.ndarray) -> None:
-    """Extrapolate failed grid points linearly along p from the two nearest converged ones."""
-    for i in np.flatnonzero(failed.any(axis=1)):
-        ok = np.flatnonzero(~failed[i])
-        for name, a in values.items():
-            if name == "closure":
-                a[i, failed[i]] = 1.0
+    """Give failed grid points finite values for the splines: linear extrapolation along p
+    from the two nearest converged points of their row, and along v (build order) for rows
+    with none; their closure is set to 1 (closed), so a run stops before it reaches them."""
+    rows_ok = [i for i in range(len(failed)) if not failed[i].all()]
+    for name, a in values.items():
+        for i in range(len(failed)):
+            ok = np.flatnonzero(~failed[i])
+            if ok.size == 0:
+                i0, i1 = (rows_ok[-2:] if len(rows_ok) > 1 else (rows_ok[-1],) * 2)
+                slope = (a[i1] - a[i0]) / (i1 - i0) if i1 != i0 else 0.0
+                a[i] = a[i1] + slope * (i - i1)
                 continue
-            lo, hi = ok[:2], ok[-2:]
             for j in np.flatnonzero(failed[i]):
-                a0, a1 = (lo if j < ok[0] else hi)
-                slope = (a[i, a1] - a[i, a0]) / (a1 - a0) if a1 != a0 else 0.0
-                a[i, j] = a[i, a0] + slope * (j - a0)
+                j0, j1 = (ok[:2] if j < ok[0] else ok[-2:]) if ok.size > 1 else (ok[0], ok[0])
+                slope = (a[i, j1] - a[i, j0]) / (j1 - j0) if j1 != j0 else 0.0
+                a[i, j] = a[i, j0] + slope * (j - j0)
+    values["closure"][failed] = 1.0
 
 
 # --------------------------------------------------------------------------- the flow
@@ -440,12 +450,13 @@ class SliceRun:
 
     # ------------------------------------------------------------------ steps
     def _advance(self) -> int:
+        """One time step: the flow, the closure check, then the new state is committed."""
         scene, dt = self.scene, self.scene.time_step
         t0, t1 = self.step * dt, (self.step + 1) * dt
+        v0, v1 = scene.top_displacement(t0), scene.top_displacement(t1)
         for grow in range(MAX_TABLE_GROWTHS + 1):
-            area_old = self._area(t0, self.p)
-            p, its = flow_step(self.table, self.stations, scene.top_displacement(t1), area_old,
-                               self.p, dt, scene.fluid.mu)
+            area_old = self.table("area", v0, self.p)
+            p, its = flow_step(self.table, self.stations, v1, area_old, self.p, dt, scene.fluid.mu)
             if np.abs(p).max() <= self.table.p[-1]:
                 break
             if grow == MAX_TABLE_GROWTHS:
@@ -455,7 +466,8 @@ class SliceRun:
             log.info("step %d: |p| = %.4g Pa leaves the section table; enlarging it",
                      self.step + 1, np.abs(p).max())
             self.table = self._table(grow + 1)
-        area_new = self._area(t1, p)
+        self._check_closure(self.table("closure", v0, self.p), self.table("closure", v1, p), t0)
+        area_new = self.table("area", v1, p)
         L = self.stations.lengths
         self.fluid_work -= float(np.sum(L * 0.5 * (self.p + p) * (area_new - area_old)))
         self.p = p
@@ -491,7 +503,7 @@ class SliceRun:
             "wall_time_s": wall_time,
         }
         self.history.append(row)
-        self.last_row, self.closure = row, closure
+        self.last_row = row
 
     def _save_checkpoint(self) -> None:
         d = self.out / CHECKPOINT_DIR
@@ -501,15 +513,22 @@ class SliceRun:
                  wall_time_s=self.timers.total)
         os.replace(tmp, d / CHECKPOINT_FILE)
 
-    def _check_closure(self) -> None:
-        worst = int(np.argmax(self.closure))
-        if self.closure[worst] >= CLOSURE_LIMIT:
-            row = self.last_row
-            raise RunFailed(
-                f"cavity side walls reach {100 * self.closure[worst]:.0f} % closure at "
-                f"z = {1e3 * self.stations.z[worst]:.3g} mm (omega t = {row['omega_t']:.3f} rad, "
-                f"step {self.step}); contact is not modelled. Finished steps are in "
-                f"{self.history.path}")
+    def _check_closure(self, before: np.ndarray, after: np.ndarray, t0: float) -> None:
+        """Stop before a step in which a side wall reaches :data:`CLOSURE_LIMIT`; the phase
+        and station of the crossing are interpolated linearly within the step."""
+        crossing = (after >= CLOSURE_LIMIT) & (before < CLOSURE_LIMIT)
+        if not (after >= CLOSURE_LIMIT).any():
+            return
+        theta = np.ones_like(after)
+        theta[crossing] = (CLOSURE_LIMIT - before[crossing]) / (after[crossing] - before[crossing])
+        theta[before >= CLOSURE_LIMIT] = 0.0
+        worst = int(np.argmin(theta))
+        omega_t = self.scene.loading.omega * (t0 + theta[worst] * self.scene.time_step)
+        raise RunFailed(
+            f"cavity side walls reach {100 * CLOSURE_LIMIT:.0f} % closure at "
+            f"z = {1e3 * self.stations.z[worst]:.3g} mm, omega t = {omega_t:.3f} rad (in step "
+            f"{self.step + 1}); contact is not modelled. The {self.step + 1} states before are "
+            f"in {self.history.path}")
 
     def run(self, progress: bool = True) -> RunResult:
         scene = self.scene
@@ -527,7 +546,6 @@ class SliceRun:
                 self._record(its, 0, elapsed)
                 self._save_checkpoint()
                 bar.update(1)
-                self._check_closure()
         except RunFailed as exc:
             status, reason = "closed", str(exc)
         except RuntimeError as exc:

@@ -172,11 +172,14 @@ def test_side_wall_closure_stops_the_run_with_a_diagnosis(tmp_path):
     """|A/H| = 0.04 squeezes the side walls shut near the exit: the run stops with status
     'closed', the z and phase of the closure, and every finished step kept."""
     s = scene("numerics.mesh=draft", "numerics.steps_per_cycle=24", "loading.amplitude_ratio=-0.04")
-    with pytest.raises(RunFailed, match=r"closure at z = .* mm \(omega t = .*contact is not modelled"):
+    with pytest.raises(RunFailed, match=r"95 % closure at z = 10 mm, omega t = .* rad .*"
+                                         r"contact is not modelled") as info:
         run_slice(s, tmp_path, progress=False)
-    summary = read_history(tmp_path / HISTORY_FILE)
-    assert 1 < len(summary["step"]) < s.n_steps
-    assert np.all(summary["closure_exit"][:-1] < 0.95)
+    h = read_history(tmp_path / HISTORY_FILE)
+    assert 1 < len(h["step"]) < s.n_steps
+    assert np.all(h["closure_exit"] < 0.95)  # no state past closure is recorded
+    omega_t = float(str(info.value).split("omega t = ")[1].split()[0])
+    assert h["omega_t"][-1] <= omega_t <= h["omega_t"][-1] + 2 * math.pi / 24
 
 
 def test_dynamic_solid_is_refused_before_any_work(tmp_path):
