@@ -1,23 +1,29 @@
-"""The slice model (``numerics.fidelity = "slice"``): plane-strain sections + 1D lubrication flow.
+"""The slice model (``numerics.fidelity = "slice"``): cross-sections + 1D lubrication flow.
 
 For a long tube (H/L_T small) with a slow, viscous flow (Re small) and a quasi-static
-solid, each cross-section deforms as in plane strain under the lamina's top displacement
-``v`` and its local fluid pressure ``p``, and the fluid flows along the tube as in a duct
-whose cross-section is the deformed cavity (Reynolds lubrication):
+solid, each cross-section deforms as in (generalized) plane strain under the lamina's top
+displacement ``v``, its local fluid pressure ``p`` and its axial strain ``eps``, and the
+fluid flows along the tube as in a duct whose cross-section is the deformed cavity
+(Reynolds lubrication):
 
-* **Sections.** One finite-strain plane-strain solve (same materials, same Q1/P0 elements
-  as the 3D solid, one hex layer with u_z = 0) per ``(v, p)`` gives, per unit length of
-  the quarter section, the cavity area ``a``, the top-face force ``f``, the stored energy
-  ``w``, the side-wall closure and the conductance ``k`` of the deformed cavity: the
-  duct-flow problem ``-lap(phi) = 1`` in the cavity, ``phi = 0`` on the wall, symmetry on
-  x = 0 and y = 0 (scikit-fem, bilinear quads), ``k = int phi dA`` (m^4), so that the
-  quarter's flow rate is ``q = -(k / mu) dp/dz``. The sections are identical along z, so
-  one table over a ``(v, p)`` grid serves every station; it is interpolated by bicubic
-  splines. The solid has no memory (hyperelastic, quasi-static), so the table is exact
-  up to interpolation.
+* **Sections.** Finite-strain solves of the section (same materials, same Q1/P0 elements
+  as the 3D solid, one hex layer whose back face moves by ``eps`` times its thickness)
+  give, per unit length of the quarter section, the cavity area ``a``, the top-face force
+  ``f``, the solid's axial force ``N``, the stored energy ``w``, the side-wall closure and
+  the conductance ``k`` of the deformed cavity: the duct-flow problem ``-lap(phi) = 1`` in
+  the cavity, ``phi = 0`` on the wall, symmetry on x = 0 and y = 0 (scikit-fem, bilinear
+  quads), ``k = int phi dA`` (m^4), so that the quarter's flow rate is
+  ``q = -(k / mu) dp/dz``. The sections are identical along z, so one table over a
+  ``(v, p)`` grid (at ``eps = 0``, with the ``eps``-derivatives) serves every station; it is
+  interpolated by bicubic splines. The solid has no memory (hyperelastic, quasi-static).
+* **Axial coupling.** The lateral faces carry no axial shear and both ends are held in z,
+  so the total axial force of a section (solid ``N`` plus fluid ``-p a``) is the same at
+  every station and the axial strains integrate to zero: pressurised sections near the
+  centre stretch, and those near the exit shorten and close further. (Plane strain,
+  ``eps = 0``, overestimates Sigma by ~5 % at the default point.)
 * **Flow.** Finite volumes on the z stations of the mesh level (graded towards the exit):
-  ``d a(v, p)/dt + dq/dz = 0``, ``p = 0`` at the exit z = L_T, ``q = 0`` at z = 0 (symmetry);
-  backward Euler in time (as the 3D fluid), Newton on the nodal pressures each step.
+  ``d a/dt + dq/dz = 0``, ``p = 0`` at the exit z = L_T, ``q = 0`` at z = 0 (symmetry);
+  backward Euler in time (as the 3D fluid), iterated on the nodal pressures each step.
 
 Outputs are those of ``macfsi run`` (``history.csv``, ``summary.json``, ``hysteresis.png``);
 ``slice_table.npz`` keeps the section table. The run checkpoints every step and resumes.
@@ -57,15 +63,23 @@ logging.getLogger("skfem").setLevel(logging.WARNING)
 
 TABLE_FILE = "slice_table.npz"
 #: Bump when the section computation changes: cached tables of other versions are rebuilt.
-TABLE_VERSION = 4
+TABLE_VERSION = 5
 #: Section table fields (per unit length of the quarter section, SI).
-FIELDS = ("area", "force", "energy", "conductance", "phi_center", "closure", "theta_min", "theta_max")
+FIELDS = ("area", "force", "axial_force", "energy", "conductance", "phi_center", "closure",
+          "theta_min", "theta_max")
+#: Fields whose axial-strain derivative is tabulated too (generalized plane strain).
+AXIAL_FIELDS = ("area", "force", "axial_force", "conductance", "phi_center", "closure")
+#: Axial strain of the finite-difference derivatives (the response is linear at this size).
+AXIAL_STEP = 1e-4
 #: Grid sizes of the section table: top displacements x pressures (odd: p = 0 is a node).
 N_DISPLACEMENT, N_PRESSURE = 9, 7
 #: Pressure range of the table / estimated peak |p|; the table grows if the run leaves it.
 PRESSURE_MARGIN = 1.6
 MAX_TABLE_GROWTHS = 4
 NEWTON_TOL = 1e-10
+#: Sections in generalized plane strain (uniform axial strain per station, equal total axial
+#: force along the tube) rather than plane strain (eps = 0 everywhere).
+GENERALIZED_PLANE_STRAIN = True
 NEWTON_MAX = 30
 
 
@@ -79,7 +93,8 @@ class SectionState:
 
 
 class CrossSectionModel:
-    """The plane-strain section of the cell under top displacement ``v`` and cavity pressure ``p``.
+    """The section of the cell under top displacement ``v``, cavity pressure ``p`` and axial
+    strain ``eps`` (generalized plane strain; ``eps = 0``: plane strain).
 
     Parameters
     ----------
@@ -100,6 +115,9 @@ class CrossSectionModel:
                  node_dofs(m.nodes("outer"), [0]), node_dofs(np.arange(n), [2]), self.top_dofs]
         self.fixed = np.unique(np.concatenate(fixed))
         self._top_mask = np.isin(self.fixed, self.top_dofs)
+        # generalized plane strain: the face z = thickness moves by eps * thickness along z
+        self.back_dofs = node_dofs(np.arange(len(meshes.plane_ids), n), [2])
+        self._back_mask = np.isin(self.fixed, self.back_dofs)
         self.solver = StaticSolver(self.model, self.fixed,
                                    NewtonOptions(follower_stiffness="full", max_cuts=4,
                                                  linear_solver="scipy"))  # tiny systems
@@ -140,17 +158,18 @@ class CrossSectionModel:
     def initial_state(self) -> SolidState:
         return SolidState.zeros(self.model.n_nodes)
 
-    def solve(self, start: SolidState, v: float, p: float,
-              start_p: float | None = None) -> SectionState:
-        """Equilibrium at top displacement ``v`` (m) and cavity pressure ``p`` (Pa), continued
-        from ``start`` (in equilibrium with ``start_p``).
+    def solve(self, start: SolidState, v: float, p: float, start_p: float | None = None,
+              eps: float = 0.0) -> SectionState:
+        """Equilibrium at top displacement ``v`` (m), cavity pressure ``p`` (Pa) and axial
+        strain ``eps`` (1; 0 is plane strain), continued from ``start`` (in equilibrium with
+        ``start_p``).
 
         Raises
         ------
         RuntimeError
             The solid's Newton did not converge (the message says how far it got).
         """
-        values = np.where(self._top_mask, v, 0.0)
+        values = np.where(self._top_mask, v, 0.0) + np.where(self._back_mask, eps * self.length, 0.0)
         loads = self._loads(p)
         state, info = self.solver.solve(start, values, loads,
                                         start_loads=self._loads(start_p if start_p is not None else 0.0))
@@ -164,13 +183,16 @@ class CrossSectionModel:
     def observe(self, state: SolidState, p: float) -> dict[str, float]:
         """Per-unit-length section values (see :data:`FIELDS`)."""
         L = self.length
-        force = reaction_force(self.model, state, self.top_dofs, self._loads(p)) / L
+        loads = self._loads(p)
+        force = reaction_force(self.model, state, self.top_dofs, loads) / L
+        axial = reaction_force(self.model, state, self.back_dofs, loads)
         area = enclosed_volume(self.model, state, self.wall, axis=0) / L
         u = np.asarray(state.u)
         closure = float(np.max(-u[self._side_solid, 0] / self._side_x))
         k, phi_center = self.duct(u[self._wall_solid, :2])
         theta = jacobian_range(self.model, state)[MATRIX]
-        return {"area": area, "force": force, "energy": strain_energy(self.model, state) / L,
+        return {"area": area, "force": force, "axial_force": axial,
+                "energy": strain_energy(self.model, state) / L,
                 "conductance": k, "phi_center": phi_center, "closure": closure,
                 "theta_min": theta["min_theta"], "theta_max": theta["max_theta"]}
 
@@ -199,8 +221,10 @@ class CrossSectionModel:
 class SectionTable:
     """Section values on a grid of top displacements ``v`` (m) x pressures ``p`` (Pa).
 
-    ``values[name]`` has shape (len(v), len(p)); ``failed`` marks grid points whose section
-    solve did not converge (their values are extrapolated along p; closure is set to 1).
+    ``values[name]`` has shape (len(v), len(p)), for every name in :data:`FIELDS` at zero
+    axial strain and, as ``values["d_" + name]``, the derivative with respect to the axial
+    strain of the :data:`AXIAL_FIELDS`. ``failed`` marks grid points whose section solve did
+    not converge (their values are extrapolated; closure is set to 1).
     """
 
     v: np.ndarray
@@ -220,7 +244,8 @@ class SectionTable:
         v = np.linspace(0.0, v_max, n_v)
         p = np.linspace(-p_max, p_max, n_p)
         mid = n_p // 2
-        values = {name: np.full((n_v, n_p), np.nan) for name in FIELDS}
+        names = [*FIELDS, *(f"d_{name}" for name in AXIAL_FIELDS)]
+        values = {name: np.full((n_v, n_p), np.nan) for name in names}
         failed = np.zeros((n_v, n_p), bool)
         base = section.initial_state()
         for i, vi in enumerate(v):
@@ -235,6 +260,7 @@ class SectionTable:
                 for j in order:  # outward from p = 0; past a failure every point fails
                     try:
                         sec = section.solve(state, vi, p[j], p_prev)
+                        stretched = section.solve(sec.state, vi, p[j], p[j], eps=AXIAL_STEP)
                     except RuntimeError as exc:
                         log.info("section table: %s", exc)
                         failed[i, list(order)[list(order).index(j):]] = True
@@ -242,6 +268,8 @@ class SectionTable:
                     state, p_prev = sec.state, p[j]
                     for name in FIELDS:
                         values[name][i, j] = sec.values[name]
+                    for name in AXIAL_FIELDS:
+                        values[f"d_{name}"][i, j] = (stretched.values[name] - sec.values[name]) / AXIAL_STEP
         _fill_failed(values, failed)
         if v[-1] < v[0]:  # compression: store v ascending for the splines
             v, failed = v[::-1].copy(), failed[::-1].copy()
@@ -271,8 +299,8 @@ class SectionTable:
             with np.load(path) as d:
                 if str(d["key"]) != key:
                     return None
-                return cls(d["v"], d["p"], {k: d[f"value_{k}"] for k in FIELDS}, d["failed"],
-                           float(d["build_time_s"]))
+                values = {k[len("value_"):]: d[k] for k in d.files if k.startswith("value_")}
+                return cls(d["v"], d["p"], values, d["failed"], float(d["build_time_s"]))
         except (OSError, KeyError, ValueError):
             return None
 
@@ -295,6 +323,7 @@ def _fill_failed(values: dict[str, np.ndarray], failed: np.ndarray) -> None:
                 slope = (a[i, j1] - a[i, j0]) / (j1 - j0) if j1 != j0 else 0.0
                 a[i, j] = a[i, j0] + slope * (j - j0)
     values["closure"][failed] = 1.0
+    values["d_closure"][failed] = 0.0
 
 
 # --------------------------------------------------------------------------- the flow
@@ -314,24 +343,63 @@ class Stations:
         return 0.5 * (np.concatenate([[0.0], h]) + np.concatenate([h, [0.0]]))
 
 
-def segment_flow(table: SectionTable, v: float, p: np.ndarray, h: np.ndarray, mu: float):
-    """Flow rates of the quarter between stations (m^3/s) and their derivatives in p_i, p_i+1."""
-    k = table("conductance", v, p)
-    dk = table("conductance", v, p, dp=1)
-    kbar = 0.5 * (k[:-1] + k[1:])
-    grad = (p[1:] - p[:-1]) / h
-    q = -kbar * grad / mu
-    dq_left = (-0.5 * dk[:-1] * grad + kbar / h) / mu
-    dq_right = (-0.5 * dk[1:] * grad - kbar / h) / mu
-    return q, dq_left, dq_right
+def axial_strains(table: SectionTable, lengths: np.ndarray, v: float, p: np.ndarray,
+                  derivatives: bool = False):
+    """Axial strain of each station (1), generalized plane strain along the tube.
+
+    The cell's lateral faces carry no axial shear and the exit and z = 0 are held in z, so
+    the total axial force of a cross-section, solid ``N`` plus fluid ``-p a``, is the same
+    value ``T`` at every station, and ``sum(lengths * eps) = 0``. Both are linear in ``eps``
+    here: ``N = N0 + N' eps``, ``a = a0 + a' eps``, so ``eps_i = (T - F_i) / S_i`` with
+    ``F = N0 - p a0`` and ``S = N' - p a'``.
+
+    With ``derivatives`` also returns ``c, g, S`` with ``d eps_i / d p_j = c_i delta_ij +
+    g_j / S_i`` (a diagonal plus a rank-one matrix).
+    """
+    n0, dn = table("axial_force", v, p), table("d_axial_force", v, p)
+    a0, da = table("area", v, p), table("d_area", v, p)
+    S, F = dn - p * da, n0 - p * a0
+    U, W = np.sum(lengths * F / S), np.sum(lengths / S)
+    T = U / W
+    eps = (T - F) / S
+    if not derivatives:
+        return eps
+    dF = table("axial_force", v, p, 1) - a0 - p * table("area", v, p, 1)
+    dS = table("d_axial_force", v, p, 1) - da - p * table("d_area", v, p, 1)
+    dU = lengths * (dF * S - F * dS) / S ** 2
+    dW = -lengths * dS / S ** 2
+    g = (dU - T * dW) / W
+    c = -(dF + eps * dS) / S
+    return eps, c, g, S
+
+
+def section_values(table: SectionTable, v: float, p: np.ndarray, eps: np.ndarray | None,
+                   name: str, dp: int = 0) -> np.ndarray:
+    """``name`` (or its ``dp``-th p-derivative at fixed ``eps``) at the stations' states;
+    ``eps`` None: plane strain."""
+    value = table(name, v, p, dp)
+    if eps is None:
+        return value
+    if name in AXIAL_FIELDS:
+        value = value + table(f"d_{name}", v, p, dp) * eps
+    elif name == "energy" and dp == 0:  # dw/deps = N + p a', d2w/deps2 = N'
+        value = value + (table("axial_force", v, p) + p * table("d_area", v, p)) * eps \
+            + 0.5 * table("d_axial_force", v, p) * eps ** 2
+    return value
 
 
 def flow_step(table: SectionTable, stations: Stations, v: float, area_old: np.ndarray,
-              p_guess: np.ndarray, dt: float, mu: float) -> tuple[np.ndarray, int]:
+              p_guess: np.ndarray, dt: float, mu: float,
+              axial: bool = True) -> tuple[np.ndarray, np.ndarray | None, int]:
     """Backward-Euler step of ``d a/dt + dq/dz = 0`` for the nodal pressures (Pa).
 
-    Nodes 0..N-1 are unknown (node N, the exit, has p = 0). Returns the pressures of all
-    nodes and the Newton iterations.
+    Finite volumes: ``r_i = L_i (a_i - a_i^n) / dt + q_i - q_(i-1)`` with the segment flows
+    ``q_s = -(k_s + k_s+1) / (2 mu) (p_s+1 - p_s) / h_s``. Nodes 0..N-1 are unknown (node N,
+    the exit, has p = 0). With ``axial`` the stations' axial strains follow from
+    :func:`axial_strains` (else plane strain). Newton: the Jacobian is tridiagonal plus,
+    through the axial strains, a rank-one term (Sherman-Morrison).
+    Returns the pressures and axial strains (None: plane strain) of all nodes and the
+    Newton iterations.
 
     Raises
     ------
@@ -343,21 +411,39 @@ def flow_step(table: SectionTable, stations: Stations, v: float, area_old: np.nd
     p = np.append(p_guess[:n], 0.0)
     scale = None
     for it in range(1, NEWTON_MAX + 1):
-        a = table("area", v, p)
-        da = table("area", v, p, dp=1)
-        q, dql, dqr = segment_flow(table, v, p, h, mu)
+        eps, c, g, S = (axial_strains(table, L, v, p, derivatives=True) if axial
+                        else (None, None, None, None))
+        a = section_values(table, v, p, eps, "area")
+        k = section_values(table, v, p, eps, "conductance")
+        da = section_values(table, v, p, eps, "area", dp=1)
+        dk = section_values(table, v, p, eps, "conductance", dp=1)
+        kbar, grad = 0.5 * (k[:-1] + k[1:]), (p[1:] - p[:-1]) / h
+        q = -kbar * grad / mu
         r = L[:n] * (a[:n] - area_old[:n]) / dt + q - np.concatenate([[0.0], q[:-1]])
-        # tridiagonal Jacobian dr_i/dp_j, j = i-1, i, i+1
-        diag = L[:n] * da[:n] / dt + dql - np.concatenate([[0.0], dqr[:-1]])
-        upper = dqr[:-1]
-        lower = -dql[:-1]
-        ab = np.zeros((3, n))
-        ab[0, 1:], ab[1], ab[2, :-1] = upper, diag, lower
-        dp = scipy.linalg.solve_banded((1, 1), ab, -r)
+        # dq_s/dp_s, dq_s/dp_s+1 and dq_s/dk_s = dq_s/dk_s+1
+        ql, qr, qk = (-0.5 * dk[:-1] * grad + kbar / h) / mu, (-0.5 * dk[1:] * grad - kbar / h) / mu, \
+            -0.5 * grad / mu
+        band = np.zeros((3, n))  # tridiagonal dr_i/dp_j at fixed eps (upper, diagonal, lower)
+        band[0, 1:], band[1], band[2, :-1] = qr[:-1], L[:n] * da[:n] / dt + ql - np.r_[0.0, qr[:-1]], -ql[:-1]
+        if axial:
+            # dr_i/deps_m (m = i-1, i, i+1; n x (n+1)) through a and k, times deps/dp
+            ae, ke = table("d_area", v, p), table("d_conductance", v, p)
+            e_diag = L[:n] * ae[:n] / dt + (qk - np.r_[0.0, qk[:-1]]) * ke[:n]
+            e_up = qk * ke[1:]                      # dr_i/deps_i+1, i = 0..n-1
+            e_low = -qk[:-1] * ke[:n - 1]           # dr_i/deps_i-1, i = 1..n-1
+            band[1] += e_diag * c[:n]
+            band[0, 1:] += e_up[:-1] * c[1:n]
+            band[2, :-1] += e_low * c[:n - 1]
+            s = 1.0 / S
+            u = e_diag * s[:n] + e_up * s[1:] + np.r_[0.0, e_low * s[:n - 1]]
+            y = scipy.linalg.solve_banded((1, 1), band, np.column_stack([-r, u]))
+            dp = y[:, 0] - y[:, 1] * (g[:n] @ y[:, 0]) / (1.0 + g[:n] @ y[:, 1])
+        else:
+            dp = scipy.linalg.solve_banded((1, 1), band, -r)
         p[:n] += dp
         scale = scale or max(np.abs(p).max(), 1e-30)
         if np.abs(dp).max() <= NEWTON_TOL * max(scale, np.abs(p).max()):
-            return p, it
+            return p, (axial_strains(table, L, v, p) if axial else None), it
     raise RuntimeError(f"lubrication Newton did not converge in {NEWTON_MAX} iterations "
                        f"(last correction {np.abs(dp).max():.3g} Pa)")
 
@@ -417,7 +503,8 @@ class SliceRun:
         self.table = self._table(grow=0)
         if resuming:
             with np.load(ckpt) as d:
-                self.step, self.p = int(d["step"]), d["p"].copy()
+                self.step, self.p, self.eps = int(d["step"]), d["p"].copy(), d["eps"].copy()
+                self.exit_flow = float(d["exit_flow"])
                 self.fluid_work = float(d["fluid_work"])
                 self.timers.total += float(d["wall_time_s"])
             self.history.truncate(self.step + 1)
@@ -425,6 +512,8 @@ class SliceRun:
         else:
             self.step, self.fluid_work = 0, 0.0
             self.p = np.zeros(len(self.stations.z))
+            self.eps = np.zeros(len(self.stations.z))
+            self.exit_flow = 0.0
             self._record(0, 0, 0.0)
             self._save_checkpoint()
 
@@ -445,9 +534,6 @@ class SliceRun:
                      len(table.v), len(table.p), p_max, table.build_time_s, table.failed.sum())
         return table
 
-    def _area(self, t: float, p: np.ndarray) -> np.ndarray:
-        return self.table("area", self.scene.top_displacement(t), p)
-
     # ------------------------------------------------------------------ steps
     def _advance(self) -> int:
         """One time step: the flow, the closure check, then the new state is committed."""
@@ -455,8 +541,9 @@ class SliceRun:
         t0, t1 = self.step * dt, (self.step + 1) * dt
         v0, v1 = scene.top_displacement(t0), scene.top_displacement(t1)
         for grow in range(MAX_TABLE_GROWTHS + 1):
-            area_old = self.table("area", v0, self.p)
-            p, its = flow_step(self.table, self.stations, v1, area_old, self.p, dt, scene.fluid.mu)
+            area_old = section_values(self.table, v0, self.p, self.eps, "area")
+            p, eps, its = flow_step(self.table, self.stations, v1, area_old, self.p, dt,
+                                    scene.fluid.mu, axial=GENERALIZED_PLANE_STRAIN)
             if np.abs(p).max() <= self.table.p[-1]:
                 break
             if grow == MAX_TABLE_GROWTHS:
@@ -466,11 +553,13 @@ class SliceRun:
             log.info("step %d: |p| = %.4g Pa leaves the section table; enlarging it",
                      self.step + 1, np.abs(p).max())
             self.table = self._table(grow + 1)
-        self._check_closure(self.table("closure", v0, self.p), self.table("closure", v1, p), t0)
-        area_new = self.table("area", v1, p)
+        self._check_closure(section_values(self.table, v0, self.p, self.eps, "closure"),
+                            section_values(self.table, v1, p, eps, "closure"), t0)
+        area_new = section_values(self.table, v1, p, eps, "area")
         L = self.stations.lengths
         self.fluid_work -= float(np.sum(L * 0.5 * (self.p + p) * (area_new - area_old)))
-        self.p = p
+        self.exit_flow = -float(np.sum(L * (area_new - area_old))) / dt
+        self.p, self.eps = p, (eps if eps is not None else np.zeros_like(p))
         self.step += 1
         return its
 
@@ -479,12 +568,9 @@ class SliceRun:
         t = self.step * scene.time_step
         v = scene.top_displacement(t)
         L, p, z = self.stations.lengths, self.p, self.stations.z
-        val = {name: table(name, v, p) for name in FIELDS}
+        val = {name: section_values(table, v, p, self.eps, name) for name in FIELDS}
         g = scene.geometry
-        q_exit = 0.0
-        if self.step > 0:
-            a_prev = table("area", scene.top_displacement(t - scene.time_step), self.p_prev)
-            q_exit = -float(np.sum(L * (val["area"] - a_prev))) / scene.time_step
+        q_exit = self.exit_flow
         closure = val["closure"]
         row = {
             "step": self.step, "t": t, "omega_t": scene.loading.omega * t,
@@ -509,7 +595,8 @@ class SliceRun:
         d = self.out / CHECKPOINT_DIR
         d.mkdir(exist_ok=True)
         tmp = d / "state.tmp.npz"
-        np.savez(tmp, step=self.step, p=self.p, fluid_work=self.fluid_work,
+        np.savez(tmp, step=self.step, p=self.p, eps=self.eps, exit_flow=self.exit_flow,
+                 fluid_work=self.fluid_work,
                  wall_time_s=self.timers.total)
         os.replace(tmp, d / CHECKPOINT_FILE)
 
@@ -538,7 +625,6 @@ class SliceRun:
         try:
             while self.step < scene.n_steps:
                 start = time.perf_counter()
-                self.p_prev = self.p.copy()
                 its = self._advance()
                 elapsed = time.perf_counter() - start
                 self.timers.fluid += elapsed

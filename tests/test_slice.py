@@ -108,7 +108,8 @@ def test_lubrication_squeeze_flow_is_the_parabola():
     table = _rigid_table(None, q_per_v, k)
     v0, v1 = 0.0, -2e-7 / q_per_v * dt  # area loss rate q = 2e-7 m^2/s
     a_old = table("area", v0, np.zeros(len(stations.z)))
-    p, its = flow_step(table, stations, v1, a_old, np.zeros(len(stations.z)), dt, mu)
+    p, _, its = flow_step(table, stations, v1, a_old, np.zeros(len(stations.z)), dt, mu,
+                          axial=False)
     exact = mu * 2e-7 * (L ** 2 - stations.z ** 2) / (2 * k)
     assert np.max(np.abs(p - exact)) < 1e-9 * exact[0]
     assert its <= 3
@@ -170,9 +171,10 @@ def test_killed_slice_run_resumes_to_the_same_history(draft_run, tmp_path, monke
 
 def test_side_wall_closure_stops_the_run_with_a_diagnosis(tmp_path):
     """|A/H| = 0.04 squeezes the side walls shut near the exit: the run stops with status
-    'closed', the z and phase of the closure, and every finished step kept."""
+    'closed', the z and phase of the closure (within the step that reaches it), and every
+    finished step kept, none past the closure."""
     s = scene("numerics.mesh=draft", "numerics.steps_per_cycle=24", "loading.amplitude_ratio=-0.04")
-    with pytest.raises(RunFailed, match=r"95 % closure at z = 10 mm, omega t = .* rad .*"
+    with pytest.raises(RunFailed, match=r"95 % closure at z = [\d.]+ mm, omega t = .* rad .*"
                                          r"contact is not modelled") as info:
         run_slice(s, tmp_path, progress=False)
     h = read_history(tmp_path / HISTORY_FILE)
@@ -188,3 +190,24 @@ def test_dynamic_solid_is_refused_before_any_work(tmp_path):
     with pytest.raises(SceneError, match="numerics.solid_dynamics.*numerics.fidelity"):
         run_slice(s, tmp_path, progress=False)
     assert not any(tmp_path.iterdir())
+
+
+def test_axial_strains_balance_the_total_axial_force(section, tmp_path):
+    """Generalized plane strain along the tube: the total axial force (solid N - p a) is the
+    same at every station, the strains integrate to zero, and a uniform pressure gives
+    eps = 0 (to 1e-12)."""
+    from orchestrator.slice import axial_strains, section_values
+
+    s = scene()
+    table = SectionTable.build(section, s.amplitude, 5e6, n_v=5, n_p=5)
+    z = np.linspace(0.0, 10e-3, 11)
+    L = Stations(z).lengths
+    p = 5e6 * (1 - (z / 10e-3) ** 2)
+    eps = axial_strains(table, L, 0.5 * s.amplitude, p)
+    total = (section_values(table, 0.5 * s.amplitude, p, eps, "axial_force")
+             - p * section_values(table, 0.5 * s.amplitude, p, eps, "area"))
+    assert np.ptp(total) < 1e-9 * np.abs(total).max()
+    assert abs(np.sum(L * eps)) < 1e-12 * np.abs(eps).max() * z[-1]
+    assert eps[0] > 0 > eps[-1]  # the pressurised centre stretches, the exit shortens
+    uniform = axial_strains(table, L, 0.5 * s.amplitude, np.full_like(z, 2e6))
+    assert np.abs(uniform).max() < 1e-12
