@@ -482,8 +482,16 @@ class SliceRun:
     """One slice-model run in directory ``out`` (created, or resumed)."""
 
     def __init__(self, scene: Scene, out: str | Path, resume: bool = False):
+        from .fidelity import choose_fidelity
+
         check_slice_scene(scene)
         self.scene = scene
+        # The slice model neglects inertia and 3D end effects: say so where the groups do.
+        choice = choose_fidelity(scene)
+        self.warnings = [f"outside the slice model's range: {r}" for r in choice.reasons[:3]
+                         if ">" in r]
+        for w in self.warnings:
+            log.warning("%s", w)
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.timers = Timers()
@@ -660,6 +668,8 @@ class SliceRun:
                       "section_solid_hexes": len(self.meshes.solid.hexes),
                       "section_cavity_quads": int((self.meshes.plane.region == CAVITY).sum())},
             "pi_groups": pi_groups(self.scene).as_dict()}
+        if self.warnings:
+            summary["warnings"] = self.warnings
         try:
             summary |= cycle_figures(self.scene, h)
             plot_hysteresis(self.scene, h, self.out / HYSTERESIS_FILE,

@@ -6,6 +6,7 @@ both ends and loads uniform in z is exactly in plane strain); the lubrication sq
 solution p(z) = mu q (L^2 - z^2) / (2 k) for the flow; energy and mass balances for the run.
 """
 
+import json
 import math
 
 import numpy as np
@@ -211,3 +212,51 @@ def test_axial_strains_balance_the_total_axial_force(section, tmp_path):
     assert eps[0] > 0 > eps[-1]  # the pressurised centre stretches, the exit shortens
     uniform = axial_strains(table, L, 0.5 * s.amplitude, np.full_like(z, 2e6))
     assert np.abs(uniform).max() < 1e-12
+
+
+@pytest.mark.parametrize("overrides", [
+    ["fluid.mu=0.005"], ["fluid.mu=0.05"],                         # omega*mu = 0.1 pi, 1 pi Pa
+    ["matrix.nu=0.4999"], ["numerics.steps_per_cycle=8"], ["numerics.steps_per_cycle=144"],
+], ids=["omega_mu_0.1pi", "omega_mu_1pi", "nu_0.4999", "steps_8", "steps_144"])
+def test_slice_extremes_end_in_a_balanced_result(overrides, tmp_path):
+    """Small omega*mu, nu = 0.4999, 8 and 144 steps per cycle: each run finishes with
+    0 <= Sigma <= 1 and the energy balance closed within 1e-4 of the input (backward Euler
+    at 8 steps: 1e-3)."""
+    s = scene("numerics.mesh=draft", *overrides)
+    summary = run_slice(s, tmp_path, progress=False).summary
+    assert summary["status"] == "finished"
+    assert 0.0 <= summary["efficiency"] <= 1.0
+    limit = 1e-3 if s.numerics.steps_per_cycle < 12 else 1e-4
+    assert abs(summary["energy_balance_error"]) < limit
+    assert "warnings" not in summary
+
+
+@pytest.mark.parametrize("overrides", [["fluid.mu=50"], ["loading.amplitude_ratio=-0.02"]],
+                         ids=["omega_mu_1000pi", "A_H_0.02"])
+def test_exit_closes_at_large_omega_mu_or_amplitude(overrides, tmp_path):
+    """omega*mu = 1000 pi Pa, or |A/H| = 0.02: the pressurised centre stretches, the sections
+    at the exit shorten, and the side walls there reach 95 % closure (the reference's contact
+    regime): the run stops with status 'closed' and says where and when."""
+    s = scene("numerics.mesh=draft", *overrides)
+    with pytest.raises(RunFailed, match=r"95 % closure at z = 10 mm, omega t = [\d.]+ rad"):
+        run_slice(s, tmp_path, progress=False)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "closed" and summary["steps"] > 0
+
+
+def test_sigma_rises_with_omega_mu_from_elastic_to_viscous(tmp_path):
+    """omega*mu = 0.1 pi -> Sigma ~ 0 (the fluid leaves freely), 100 pi -> Sigma > 0.5, monotone
+    over the decades in between at the reference amplitude (draft sections)."""
+    sigmas = [run_slice(scene("numerics.mesh=draft", f"fluid.mu={mu}"), tmp_path / str(mu),
+                        progress=False).summary["efficiency"] for mu in (0.005, 0.05, 0.5, 5.0)]
+    assert sigmas[0] < 0.005 and sigmas[-1] > 0.5
+    assert np.all(np.diff(sigmas) > 0), sigmas
+
+
+def test_slice_outside_its_range_runs_but_says_so(tmp_path):
+    """Re ~ 1 (omega = 200 pi, mu = 0.03 Pa s): the slice model neglects fluid inertia; a forced
+    slice run finishes and its summary warns with the Reynolds number and the threshold."""
+    s = scene("numerics.mesh=draft", "loading.omega=200 pi rad/s", "fluid.mu=0.03")
+    summary = run_slice(s, tmp_path, progress=False).summary
+    assert summary["status"] == "finished"
+    assert any("Reynolds number" in w and ">= 1" in w for w in summary["warnings"])
