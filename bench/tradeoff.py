@@ -44,14 +44,23 @@ os.environ.setdefault("WM_PROJECT_DIR", "/usr/share/openfoam")
 #: The scenes: the reference point (omega*mu = 90 pi Pa) and omega*mu = 10 pi and 200 pi Pa.
 SCENES = {"default": [], "small": ["fluid.mu=0.5"], "large": ["fluid.mu=10.0"]}
 LEVELS = ("draft", "coarse", "medium", "fine")
+#: A run directory whose history changed this recently (s) belongs to a running process.
+BUSY_S = 900.0
 #: (model, mesh, steps per cycle, coupling tolerance); the slice model has no coupling.
+SLICES = [("slice", m, s, None) for m in LEVELS for s in (18, 36, 72)]
 PLANS = {
-    "quick": [("3d", "draft", 36, 1e-4), ("3d", "coarse", 36, 1e-4),
-              ("slice", "draft", 36, None), ("slice", "coarse", 36, None),
-              ("slice", "medium", 36, None)],
-    "full": [("3d", "draft", 36, 1e-4), ("3d", "coarse", 18, 1e-4), ("3d", "coarse", 36, 1e-3),
-             ("3d", "coarse", 36, 1e-4), ("3d", "coarse", 36, 2.5e-5), ("3d", "medium", 36, 2.5e-5),
-             *[("slice", m, s, None) for m in LEVELS for s in (18, 36, 72)]],
+    "quick": {scene: [("3d", "draft", 36, 1e-4), ("3d", "coarse", 36, 1e-4),
+                      ("slice", "draft", 36, None), ("slice", "coarse", 36, None),
+                      ("slice", "medium", 36, None)] for scene in SCENES},
+    "full": {
+        "default": [("3d", "draft", 36, 1e-4), ("3d", "coarse", 18, 1e-4),
+                    ("3d", "coarse", 36, 1e-3), ("3d", "coarse", 36, 1e-4),
+                    ("3d", "coarse", 36, 2.5e-5), ("3d", "medium", 36, 2.5e-5), *SLICES],
+        "small": [("3d", "draft", 36, 1e-4), ("3d", "coarse", 36, 1e-4),
+                  ("3d", "coarse", 36, 2.5e-5), *SLICES],
+        "large": [("3d", "draft", 36, 1e-4), ("3d", "coarse", 36, 1e-4),
+                  ("3d", "coarse", 36, 2.5e-5), *SLICES],
+    },
 }
 COLUMNS = ("scene", "label", "model", "mesh", "steps", "tolerance", "status", "sigma",
            "sigma_error", "p_center_max", "p_center_error", "wall_s", "speedup", "load",
@@ -94,6 +103,10 @@ def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool) -> dict:
         shutil.rmtree(out)
     reused = _finished(out, scene)
     status = "finished" if reused else "running"
+    history = out / "history.csv"
+    if not reused and history.exists() and time.time() - history.stat().st_mtime < BUSY_S:
+        print(f"[{scene_name}] {name}: busy (another process is writing it); not touched")
+        status, reused = "busy", True
     if not reused:
         resume = (out / "checkpoint" / "state.npz").exists()
         cmd = [sys.executable, "-m", "orchestrator.cli", "run", str(SCENE), "--out", str(out),
@@ -209,7 +222,12 @@ def main() -> None:
     ap.add_argument("--fresh", action="store_true", help="rerun runs that already finished")
     args = ap.parse_args()
 
-    rows = [run_one(s, cfg, args.budget, args.fresh) for s in args.scenes for cfg in PLANS[args.plan]]
+    # the slice runs first: seconds each, and their times are not disturbed by 3D runs
+    plan = sorted(((s, cfg) for s in args.scenes for cfg in PLANS[args.plan][s]),
+                  key=lambda sc: sc[1][0] != "slice")
+    rows = [run_one(s, cfg, args.budget, args.fresh) for s, cfg in plan]
+    rows.sort(key=lambda r: (list(SCENES).index(r["scene"]), r["model"], LEVELS.index(r["mesh"]),
+                             r["steps"]))
     add_errors(rows)
     RESULTS.mkdir(exist_ok=True)
     with (RESULTS / "tradeoff.csv").open("w", newline="") as f:
