@@ -115,6 +115,24 @@ class CaseConfig:
         pressures ~1e4 m^2/s^2) and the step is kept, with a warning.
     paraview_interval : int
         Keep every n-th accepted time directory for ParaView (0: keep none but the last).
+    mesh_motion : {"laplacian", "harmonic"}
+        How the mesh follows a moving wall. ``laplacian``: OpenFOAM's
+        ``displacementLaplacian`` (quadratic inverse-distance diffusivity) spreads the
+        wall displacement. Stiff next to the wall and soft in the middle, it crushes the
+        cells in the middle of a closing gap, and its cell-centred solution reaches the
+        points by interpolation, which lags the wall where the motion varies steeply.
+        Measured on the draft cavity: cells fold from 0.5 closure (fraction of the half
+        gap) when the wall jumps there from rest, at 0.84-0.87 when it closes in 10-30
+        steps; with ``uniform`` diffusivity a gap closing evenly reaches 0.97, but a wall
+        bulged to 86 % at the exit (80 % one layer in) folds cells next to it.
+        ``harmonic``: the runner computes every point's displacement itself, the
+        trilinear finite-element harmonic extension of the wall displacement over the
+        undeformed mesh (symmetry-plane and outlet points keep their normal component
+        zero; exact for a wall moving linearly in space), and hands it to OpenFOAM as the
+        motion solver's reference points (``<t_n>/polyMesh/points0``) with zero
+        ``pointDisplacement``: the mesh lands exactly on those points. The same bulged
+        wall at 86 % then keeps 0.11 of its smallest corner Jacobian (1 - 0.86 = 0.14
+        at best).
     """
 
     fluid: FluidProperties
@@ -136,6 +154,7 @@ class CaseConfig:
     max_iterations: int = 1000
     stall_residual: float = 1e-5
     paraview_interval: int = 0
+    mesh_motion: Literal["laplacian", "harmonic"] = "laplacian"
 
     def __post_init__(self) -> None:
         if not isinstance(self.fluid, FluidProperties):
@@ -164,6 +183,8 @@ class CaseConfig:
                 raise ValueError(f"CaseConfig.{name} must be > 0, got {getattr(self, name)}")
         if int(self.paraview_interval) != self.paraview_interval or self.paraview_interval < 0:
             raise ValueError(f"CaseConfig.paraview_interval must be an integer >= 0, got {self.paraview_interval}")
+        if self.mesh_motion not in ("laplacian", "harmonic"):
+            raise ValueError(f"CaseConfig.mesh_motion: 'laplacian' or 'harmonic', got {self.mesh_motion!r}")
         object.__setattr__(self, "patch_roles", MappingProxyType(dict(self.patch_roles)))  # immutable copy
 
     @property

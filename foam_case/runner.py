@@ -5,6 +5,14 @@ Every :meth:`FoamRunner.step` restarts OpenFOAM from the time directory of t_n, 
 Only ``t_n/pointDisplacement`` (the wall values) and ``system/controlDict`` change between
 Picard iterations; the output directory t_n+dt is removed before each run because a stale
 one makes OpenFOAM silently run zero steps.
+
+With ``CaseConfig.mesh_motion = "harmonic"`` the runner moves the mesh itself: it computes
+every point's position at t_n+dt (:class:`HarmonicExtension` of the wall displacement),
+checks that no cell inverts or folds (before OpenFOAM runs), and writes the points as
+``t_n/polyMesh/points0``, the motion solver's reference, with zero ``pointDisplacement``.
+OpenFOAM's ``displacementLaplacian`` then moves nothing relative to that reference, so the
+mesh at t_n+dt is exactly those points (``points0`` is read from the latest time directory
+that has one; it is written afresh before every run and removed from kept directories).
 """
 
 from __future__ import annotations
@@ -19,11 +27,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from . import layout
 from .case import CaseConfig, FoamCase, open_case, write_control_dict, write_field
 from .errors import FoamFatalError, MissingOutputError, NegativeCellVolumeError, StepNotRunError, check_log
-from .foamfile import Uniform, read_foam
+from .foamfile import FoamHeader, Uniform, read_foam, write_foam
 from .mesh import HexMesh, cell_volumes, face_geometry
 
 __all__ = ["FoamRunner", "StepResult"]
@@ -78,6 +88,113 @@ class StepResult:
     exit_velocity: np.ndarray
     log_path: Path
     wall_time: float
+
+
+#: Corner i of a VTK/OpenFOAM hexahedron and its three edge neighbours, right-handed.
+_HEX_CORNERS = np.array([[0, 1, 3, 4], [1, 2, 0, 5], [2, 3, 1, 6], [3, 0, 2, 7],
+                         [4, 7, 5, 0], [5, 4, 6, 1], [6, 5, 7, 2], [7, 6, 4, 3]])
+
+
+def inverted_corners(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Cells with a corner whose three edges are not right-handed (triple product <= 0).
+
+    A hexahedron can keep a positive volume with a folded corner; OpenFOAM then still
+    runs, but its face-pyramid decomposition is broken and the flow field is garbage
+    (seen: centre pressure -3e119 Pa on a wall that had folded two corners near the exit).
+    """
+    x = points[cells]
+    e = x[:, _HEX_CORNERS[:, 1:], :] - x[:, _HEX_CORNERS[:, :1], :]  # (M, 8, 3 edges, 3)
+    triple = np.einsum("mci,mci->mc", e[:, :, 0], np.cross(e[:, :, 1], e[:, :, 2]))
+    return np.flatnonzero((triple <= 0).any(axis=1))
+
+
+def _check_cells(points: np.ndarray, cells: np.ndarray, when: str, case_dir: Path,
+                 log_path: Path | None) -> None:
+    """Raise :class:`NegativeCellVolumeError` if a cell has volume <= 0 or a folded corner."""
+    vol = cell_volumes(points, cells)
+    if np.any(vol <= 0):
+        bad = np.flatnonzero(vol <= 0)
+        raise NegativeCellVolumeError(
+            f"{len(bad)} cells with volume <= 0 {when} (first: cell {bad[0]}, {vol[bad[0]]:.3g} m^3)",
+            case_dir, log_path,
+        )
+    folded = inverted_corners(points, cells)
+    if folded.size:
+        raise NegativeCellVolumeError(
+            f"{len(folded)} cells with an inverted corner {when} (first: cell {folded[0]})",
+            case_dir, log_path,
+        )
+
+
+def _hex_laplacian(points: np.ndarray, hexes: np.ndarray) -> sp.csr_matrix:
+    """Stiffness matrix of the 3D Laplacian with trilinear hexahedra (2 x 2 x 2 Gauss)."""
+    ref = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
+                    [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], dtype=float)
+    x = points[hexes]  # (M, 8, 3)
+    ke = np.zeros((len(hexes), 8, 8))
+    g = 1.0 / np.sqrt(3.0)
+    for q in ref * g:
+        f = 1.0 + ref * q  # (8, 3): the three 1D factors of each node's shape function
+        dn = np.stack([0.125 * ref[:, a] * np.prod(np.delete(f, a, axis=1), axis=1)
+                       for a in range(3)])  # (3, 8): d N_n / d xi_a
+        jac = np.einsum("an,mnd->mad", dn, x)  # (M, 3, 3): d x_d / d xi_a
+        inv = np.linalg.inv(jac)
+        grad = np.einsum("mda,an->mnd", inv, dn)  # (M, 8, 3): d N_n / d x_d
+        ke += np.einsum("mnd,mkd->mnk", grad, grad) * np.abs(np.linalg.det(jac))[:, None, None]
+    rows = np.repeat(hexes, 8, axis=1).ravel()
+    cols = np.tile(hexes, (1, 8)).ravel()
+    n = len(points)
+    return sp.csr_matrix((ke.ravel(), (rows, cols)), shape=(n, n))
+
+
+class HarmonicExtension:
+    """Every mesh point's displacement from the wall's: harmonic, by trilinear elements.
+
+    Each component solves Laplace's equation on the undeformed mesh with the wall
+    displacement on the wall points and zero on the points of planes that hold it
+    (symmetry planes and outlets: their normal component); elsewhere on the boundary
+    the normal derivative is zero. Trilinear elements reproduce a displacement that is
+    linear in space exactly, so a gap closing uniformly shrinks every cell across it in
+    proportion. The three matrices are factorised once (SuperLU, minimum-degree order on
+    the symmetric pattern; measured: 3 x 7 s for the 53k points of the fine cavity mesh,
+    then 0.5 s per call).
+
+    Parameters
+    ----------
+    points : (N, 3) undeformed points (m).
+    cells : (M, 8) hexahedra.
+    wall_ids : (P,) sorted point ids of the moving wall.
+    planes : list of (point ids, axis)
+        Points whose ``axis`` component is zero (each plane normal to a coordinate axis).
+    """
+
+    def __init__(self, points: np.ndarray, cells: np.ndarray, wall_ids: np.ndarray,
+                 planes: list[tuple[np.ndarray, int]]) -> None:
+        stiffness = _hex_laplacian(np.asarray(points, float), np.asarray(cells)).tocsr()
+        self.n, self.wall_ids = len(points), np.asarray(wall_ids)
+        self._parts = []
+        for axis in range(3):
+            fixed = np.zeros(self.n, bool)
+            fixed[self.wall_ids] = True
+            for ids, plane_axis in planes:
+                if plane_axis == axis:
+                    fixed[ids] = True
+            free = np.flatnonzero(~fixed)
+            fixed_ids = np.flatnonzero(fixed)
+            solve = (spla.splu(stiffness[free][:, free].tocsc(), permc_spec="MMD_AT_PLUS_A").solve
+                     if free.size else None)
+            self._parts.append((free, fixed_ids, stiffness[free][:, fixed_ids], solve))
+
+    def __call__(self, wall_displacement: np.ndarray) -> np.ndarray:
+        """(N, 3) displacement of every point for the (P, 3) wall displacement (m)."""
+        out = np.zeros((self.n, 3))
+        for axis, (free, fixed_ids, k_fd, solve) in enumerate(self._parts):
+            values = np.zeros(self.n)
+            values[self.wall_ids] = wall_displacement[:, axis]  # planes stay 0 (wall wins)
+            if solve is not None:
+                values[free] = solve(-(k_fd @ values[fixed_ids]))
+            out[:, axis] = values
+        return out
 
 
 def _time_dirs(case_dir: Path) -> dict[str, float]:
@@ -145,6 +262,20 @@ class FoamRunner:
             self._exit_cell = int(exit_cells[np.argmin(np.linalg.norm(centres[exit_cells, :2], axis=1))])
         else:
             self._exit_cell = -1
+        self._extension: HarmonicExtension | None = None
+        cfg = case.config
+        if cfg.moving and cfg.mesh_motion == "harmonic":
+            planes = []
+            for name in cfg.patches_with("symmetry") + cfg.patches_with("outlet") + cfg.patches_with("inlet"):
+                faces = poly.patch_faces(name)
+                _, area = face_geometry(mesh.points, faces)
+                n = area.sum(axis=0)
+                axis = int(np.argmax(np.abs(n)))
+                if np.abs(n[axis]) < (1 - 1e-9) * np.linalg.norm(n):
+                    raise ValueError(f"mesh_motion 'harmonic': patch {name!r} is not a plane normal "
+                                     "to a coordinate axis")
+                planes.append((np.unique(faces), axis))
+            self._extension = HarmonicExtension(mesh.points, mesh.cells, case.wall_point_ids, planes)
 
     @classmethod
     def attach(cls, case_dir: str | Path, mesh: HexMesh, config: CaseConfig, timeout: float | None = None) -> FoamRunner:
@@ -200,7 +331,7 @@ class FoamRunner:
         self._pending = None
         self._clear_after(self.time)
         if self.case.config.moving:
-            self._write_wall_displacement(self._check_displacement(wall_displacement))
+            self._write_wall_displacement(self._check_displacement(wall_displacement), t_n + dt)
         elif wall_displacement is not None and np.any(np.asarray(wall_displacement) != 0):
             raise ValueError("step: wall_displacement given but the case has no moving_wall patch")
         t_end = self.time + dt
@@ -228,6 +359,13 @@ class FoamRunner:
             self._kept.add(self.time_name)
         if old not in self._kept:
             self._remove_time(old)
+        elif self._extension is not None:
+            # A kept directory keeps OpenFOAM's own polyMesh only.
+            (self.case_dir / old / "polyMesh" / "points0").unlink(missing_ok=True)
+            try:
+                (self.case_dir / old / "polyMesh").rmdir()  # empty for the initial time
+            except OSError:
+                pass
         # keep the log of the accepted iteration only
         for path in (self.case_dir / layout.LOG_DIR).glob(f"{_log_stem(self.step_index)}_iter*.log"):
             if path != self._last_log:
@@ -245,9 +383,20 @@ class FoamRunner:
             raise ValueError(f"step: wall_displacement must be finite with shape ({n}, 3), got {d.shape}")
         return d
 
-    def _write_wall_displacement(self, d: np.ndarray) -> None:
+    def _write_wall_displacement(self, d: np.ndarray, t_end: float) -> None:
         path = self.case_dir / self.time_name / layout.POINT_DISPLACEMENT
         f = read_foam(path)
+        if self._extension is not None:
+            # The motion solver's reference points are the target mesh; it moves nothing.
+            target = self.case.mesh.points + self._extension(d)
+            _check_cells(target, self.case.mesh.cells,
+                         f"in the mesh for t = {t_end:.15g} (OpenFOAM not run)", self.case_dir, None)
+            folder = self.case_dir / self.time_name / "polyMesh"
+            folder.mkdir(exist_ok=True)
+            header = FoamHeader("vectorField", "points0", f"{self.time_name}/polyMesh",
+                                self.case.config.write_format)
+            write_foam(folder / "points0", header, target)
+            d = np.zeros_like(d)
         f.body["boundaryField"][self.case.wall_patch] = {"type": "fixedValue", "value": d[self.case.wall_to_foam]}
         write_field(self.case_dir, self.time_name, layout.POINT_DISPLACEMENT, self.case.config, f.body)
 
@@ -301,13 +450,7 @@ class FoamRunner:
         points = poly.points
         if case.config.moving:
             points = self._read(self.case_dir / name / "polyMesh" / "points", log_path)
-            vol = cell_volumes(points, case.mesh.cells)
-            if np.any(vol <= 0):
-                bad = np.flatnonzero(vol <= 0)
-                raise NegativeCellVolumeError(
-                    f"{len(bad)} cells with volume <= 0 at t = {name} (first: cell {bad[0]}, {vol[bad[0]]:.3g} m^3)",
-                    self.case_dir, log_path,
-                )
+            _check_cells(points, case.mesh.cells, f"at t = {name}", self.case_dir, log_path)
         quads = case.wall_faces
         centres, area_vec = face_geometry(points, quads)
         areas = np.linalg.norm(area_vec, axis=1)

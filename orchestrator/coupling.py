@@ -14,9 +14,28 @@ Accelerations
   (Degroote et al. 2009): with ``V`` the residual differences and ``W`` the matching
   output differences, ``c = argmin |V c + r_k|`` and ``x <- x~_k + W c``. Columns of the
   last few time steps are reused; near-dependent columns are dropped by a QR filter
-  (Haelterman et al. 2016, "QR1").
+  (Haelterman et al. 2016, "QR1"). Reused columns describe the interface Jacobian of
+  earlier states; when an estimate that used them makes the residual grow by more than
+  ``reuse_reset_factor``, they are dropped and the step goes on with its own columns
+  (measured: at 12 steps per cycle the columns of the loading phase sent the unloading
+  steps' residual from 0.16 to 1.7 and on to divergence).
 
 The iteration history (V, W of past steps) is plain arrays that a checkpoint can store.
+
+Safeguards
+----------
+- An iterate the operator cannot evaluate (:class:`RejectedIterate`: inverted fluid
+  cells, a crashed solver) is halved towards the last evaluated iterate.
+- An optional ``admissible(x)`` check runs before the operator: an iterate it refuses
+  (cavity side walls at the closure limit, say) is never evaluated. An IQN-ILS estimate
+  made with reused columns is first re-made without them (measured: at omega*mu = 1000 pi
+  Pa the columns of step 1 put step 2's estimate 200 times past the symmetry plane);
+  otherwise the iterate is halved towards the last evaluated one, which was admissible,
+  until it is admissible. When the accelerator's own estimate
+  of the fixed point is refused ``inadmissible_strikes`` iterations in a row, the fixed
+  point itself is taken to lie outside the admissible set and :class:`InadmissibleIterate`
+  stops the step (an overshoot of a poor quasi-Newton estimate is refused once or twice,
+  then the new secant information brings the estimate back).
 """
 
 from __future__ import annotations
@@ -37,6 +56,9 @@ class RejectedIterate(RuntimeError):
 
 #: Halvings of a rejected step before the time step is given up.
 MAX_BACKTRACKS = 6
+#: Halvings of an inadmissible iterate (no operator run: cheap) before the step is given up;
+#: 2^-40 of the step is below round-off of any interface displacement.
+MAX_ADMISSIBLE_HALVINGS = 40
 
 
 class CouplingDivergence(RuntimeError):
@@ -46,6 +68,24 @@ class CouplingDivergence(RuntimeError):
         history = ", ".join(f"{r:.3e}" for r in residuals)
         super().__init__(f"{message}; relative residuals per iteration: [{history}]")
         self.residuals = list(residuals)
+
+
+class InadmissibleIterate(RuntimeError):
+    """The iteration's estimate of the fixed point stays outside the admissible set.
+
+    Attributes
+    ----------
+    reason : str
+        What ``admissible`` said about the last refused iterate.
+    x : ndarray
+        That iterate.
+    residuals : list of float
+        Relative residuals of the iterations evaluated in the step.
+    """
+
+    def __init__(self, message: str, reason: str, x: np.ndarray, residuals: Sequence[float]):
+        super().__init__(message)
+        self.reason, self.x, self.residuals = reason, np.asarray(x), list(residuals)
 
 
 @dataclass(frozen=True)
@@ -63,6 +103,10 @@ class CouplingOptions:
     filter_epsilon : IQN-ILS QR filter: drop column i when |R_ii| < eps |R|_2.
     divergence_factor : stop when the residual exceeds this multiple of the first one.
     predictor_order : 0 (previous step), 1 (linear) or 2 (quadratic) extrapolation.
+    reuse_reset_factor : IQN-ILS: drop the reused columns when an estimate made with them
+        multiplies the residual norm by more than this (> 0).
+    inadmissible_strikes : stop the step (:class:`InadmissibleIterate`) when the
+        accelerator's estimate is refused by ``admissible`` this many iterations in a row.
     """
 
     method: str = "iqn-ils"
@@ -74,6 +118,8 @@ class CouplingOptions:
     filter_epsilon: float = 1e-10
     divergence_factor: float = 1e4
     predictor_order: int = 2
+    reuse_reset_factor: float = 1.0
+    inadmissible_strikes: int = 3
 
     def __post_init__(self):
         if self.method not in ACCELERATORS:
@@ -84,6 +130,11 @@ class CouplingOptions:
             raise ValueError("tolerance or absolute_tolerance must be > 0")
         if self.predictor_order not in (0, 1, 2):
             raise ValueError(f"predictor_order = {self.predictor_order} must be 0, 1 or 2")
+        if not self.reuse_reset_factor > 0:
+            raise ValueError(f"reuse_reset_factor = {self.reuse_reset_factor} must be > 0")
+        if int(self.inadmissible_strikes) != self.inadmissible_strikes or self.inadmissible_strikes < 1:
+            raise ValueError(f"inadmissible_strikes = {self.inadmissible_strikes} must be an "
+                             "integer >= 1")
 
 
 class ConstantRelaxation:
@@ -138,6 +189,7 @@ class IQNILS:
         self.w_cols: list[np.ndarray] = []
         self.r_prev: np.ndarray | None = None
         self.xt_prev: np.ndarray | None = None
+        self.used_past = False  # whether the last estimate used reused columns
 
     def _columns(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Newest-first V, W of this step and the reused steps, QR-filtered."""
@@ -160,14 +212,39 @@ class IQNILS:
     def next_iterate(self, x, x_tilde):
         r = x_tilde - x
         if self.r_prev is not None:
+            growth = float(np.linalg.norm(r)) / max(float(np.linalg.norm(self.r_prev)), 1e-300)
+            if self.used_past and growth > self.options.reuse_reset_factor:
+                log.info("IQN-ILS: the reused columns of %d past steps made the residual grow "
+                         "%.3gx: dropping them", len(self.past), growth)
+                self.past = []
             self.v_cols.append(r - self.r_prev)
             self.w_cols.append(x_tilde - self.xt_prev)
         self.r_prev, self.xt_prev = r, x_tilde
         cols = self._columns()
+        self.used_past = bool(self.past) and cols is not None
         if cols is None:
             return x + self.options.relaxation * r
         V, W = cols
         c, *_ = np.linalg.lstsq(V, -r, rcond=None)
+        return x_tilde + W @ c
+
+    def discard_reused(self) -> np.ndarray | None:
+        """Re-make the last estimate without the reused columns (dropped for good).
+
+        Returns the new estimate, or None if the last estimate used none.
+        """
+        if not self.used_past:
+            return None
+        log.info("IQN-ILS: the estimate made with the reused columns of %d past steps is "
+                 "inadmissible: dropping them", len(self.past))
+        self.past = []
+        cols = self._columns()
+        self.used_past = False
+        x, x_tilde = self.xt_prev - self.r_prev, self.xt_prev
+        if cols is None:
+            return x + self.options.relaxation * self.r_prev
+        V, W = cols
+        c, *_ = np.linalg.lstsq(V, -self.r_prev, rcond=None)
         return x_tilde + W @ c
 
     def end_step(self) -> None:
@@ -218,32 +295,75 @@ class PicardResult:
 
 
 def solve_step(operator: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, accelerator,
-               options: CouplingOptions) -> PicardResult:
+               options: CouplingOptions,
+               admissible: Callable[[np.ndarray], str | None] | None = None) -> PicardResult:
     """Iterate ``x = operator(x)`` from ``x0`` until the interface residual converges.
 
     Returns the converged solid output ``x~`` (the last operator value); the caller
     accepts the fluid and solid states of that last evaluation.
 
+    Parameters
+    ----------
+    operator : x -> x~ (one fluid and one solid solve); may raise :class:`RejectedIterate`.
+    x0 : the first iterate (the predictor).
+    accelerator : from :func:`make_accelerator`.
+    options : the settings.
+    admissible : optional; ``admissible(x)`` returns None if ``x`` may be evaluated, or a
+        short reason why not. Refused iterates are halved towards the last evaluated one
+        and never reach ``operator`` (see the module docstring).
+
     Raises
     ------
     CouplingDivergence
-        Non-finite values, growth past ``divergence_factor`` or ``max_iterations`` reached.
+        Non-finite values, growth past ``divergence_factor``, ``max_iterations`` reached,
+        or an iterate still rejected by the operator after ``MAX_BACKTRACKS`` halvings.
+    InadmissibleIterate
+        ``x0`` is refused, or the estimate is refused ``inadmissible_strikes`` iterations
+        in a row, or still after ``MAX_ADMISSIBLE_HALVINGS`` halvings.
     """
     accelerator.begin_step()
     x = np.array(x0, dtype=float)
     x_last: np.ndarray | None = None  # last iterate the operator accepted
     residuals: list[float] = []
     first_norm = None
+    strikes = 0  # consecutive iterations whose estimate was refused by `admissible`
     for k in range(1, options.max_iterations + 1):
-        for halving in range(MAX_BACKTRACKS + 1):
-            try:
-                x_tilde = operator(x)
-                break
-            except RejectedIterate as exc:
-                if x_last is None or halving == MAX_BACKTRACKS:
-                    raise CouplingDivergence(f"iterate {k} rejected ({exc})", residuals) from exc
-                log.info("coupling iteration %d rejected (%s): halving the step", k, exc)
-                x = x_last + 0.5 * (x - x_last)
+        halvings = 0
+        refusals = 0  # halvings for admissibility (cheap: no operator run)
+        while True:
+            why = admissible(x) if admissible is not None else None
+            if why is not None and halvings == refusals == 0 and x_last is not None:
+                remade = getattr(accelerator, "discard_reused", lambda: None)()
+                if remade is not None:
+                    x = remade
+                    why = admissible(x)
+            if why is not None:
+                strikes += halvings == 0
+                if x_last is None:
+                    raise InadmissibleIterate(f"the first iterate is inadmissible: {why}", why,
+                                              x, residuals)
+                if strikes >= options.inadmissible_strikes:
+                    raise InadmissibleIterate(
+                        f"the estimate was inadmissible in {strikes} iterations in a row "
+                        f"(iteration {k}: {why})", why, x, residuals)
+                if refusals == MAX_ADMISSIBLE_HALVINGS:
+                    raise InadmissibleIterate(
+                        f"iterate {k} is still inadmissible after {refusals} halvings ({why})",
+                        why, x, residuals)
+                refusals += 1
+                log.info("coupling iterate %d inadmissible (%s): halving the step", k, why)
+            else:
+                if halvings == 0:
+                    strikes = 0
+                try:
+                    x_tilde = operator(x)
+                    break
+                except RejectedIterate as exc:
+                    if x_last is None or halvings - refusals == MAX_BACKTRACKS:
+                        raise CouplingDivergence(f"iterate {k} rejected ({exc})", residuals) from exc
+                    log.info("coupling iteration %d rejected (%s): halving the step", k, exc)
+            halvings += 1
+            x = x_last + 0.5 * (x - x_last)
         x_last = x
         r = x_tilde - x
         norm_r = float(np.linalg.norm(r))

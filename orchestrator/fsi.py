@@ -13,6 +13,27 @@ the displacement of the solid's interface nodes (m):
 After convergence the step is accepted: the fluid's t_n+1 becomes its restart time, the
 solid state, the quasi-Newton history and the history row go to disk (``checkpoint/``),
 so a killed run resumes from the last accepted step.
+
+Side-wall closure (contact is not modelled)
+-------------------------------------------
+The closure of the whole cavity side wall (every interface node on it, every z; see
+:mod:`orchestrator.solid_cell`) is watched at three places, so that the fluid is never
+asked to move its mesh to a wall at or past ``CLOSURE_LIMIT``:
+
+1. the predictor: its order drops (quadratic, linear, previous step) until its wall is
+   below the limit;
+2. every coupling iterate, before the fluid runs: an estimate at the limit is re-made
+   without the quasi-Newton columns reused from past steps (if it used any), else halved
+   towards the last evaluated iterate until below; when the accelerator's estimate of the
+   step's solution is at the limit ``CouplingOptions.inadmissible_strikes`` iterations in
+   a row, the run stops with status ``closed`` (see :func:`orchestrator.coupling.solve_step`);
+3. the accepted step (the solid's converged output).
+
+The fluid mesh follows the wall as its harmonic extension, computed here and imposed
+exactly (``CaseConfig.mesh_motion = "harmonic"``): a closing gap shrinks the cells across
+it evenly (each keeps about 1 - closure of its size), so no cell folds below the limit.
+OpenFOAM's own ``displacementLaplacian`` folded cells at 60-86 % closure where the walls
+close unevenly (at the exit, at large omega*mu).
 """
 
 from __future__ import annotations
@@ -28,20 +49,20 @@ import numpy as np
 from tqdm import tqdm
 
 from foam_case.case import CaseConfig, write_case
-from foam_case.errors import FoamError, FoamFatalError, NegativeCellVolumeError
+from foam_case.errors import FoamError
 from foam_case.mesh import HexMesh
 from foam_case.runner import FoamRunner, StepResult
 from foam_case.units import FluidProperties
 from solid import Loads, SolidState
 
-from .coupling import (CouplingDivergence, CouplingOptions, RejectedIterate, make_accelerator,
-                       predict, solve_step)
+from .coupling import (CouplingDivergence, CouplingOptions, InadmissibleIterate, RejectedIterate,
+                       make_accelerator, predict, solve_step)
 from .history import HISTORY_FILE, History
 from .mesh import CellMeshes, build_meshes
 from .pi_groups import pi_groups
 from .post import HYSTERESIS_FILE, cycle_figures, plot_hysteresis, write_summary
 from .scene import Scene, write_scene
-from .solid_cell import SolidCell
+from .solid_cell import Closure, SolidCell
 from .vtk_series import VtuSeries
 
 log = logging.getLogger(__name__)
@@ -59,6 +80,22 @@ CLOSURE_LIMIT = 0.95
 
 class RunFailed(RuntimeError):
     """A coupled run stopped; the message says what happened, when, and where the logs are."""
+
+
+class CavityClosed(RunFailed):
+    """The cavity side walls reached ``CLOSURE_LIMIT`` (status ``closed``).
+
+    Attributes
+    ----------
+    details : dict
+        ``closure`` (1), ``step``, ``omega_t`` (rad), ``x``, ``y``, ``z`` (initial position of
+        the worst side-wall node, m) and ``stage`` (``predictor``, ``coupling`` or
+        ``converged``): where the limit was met. Goes to ``summary.json`` as ``closed_at``.
+    """
+
+    def __init__(self, message: str, details: dict):
+        super().__init__(message)
+        self.details = details
 
 
 @dataclass
@@ -82,7 +119,8 @@ class RunResult:
 def fluid_config(scene: Scene) -> CaseConfig:
     """The OpenFOAM case settings a scene implies (fluid fields kept every vtu_interval steps)."""
     return CaseConfig(fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
-                      dt=scene.time_step, paraview_interval=scene.numerics.vtu_interval)
+                      dt=scene.time_step, paraview_interval=scene.numerics.vtu_interval,
+                      mesh_motion="harmonic")
 
 
 def coupling_options(scene: Scene) -> CouplingOptions:
@@ -138,6 +176,7 @@ class CoupledRun:
             self.loads = Loads()
             self.previous = [np.zeros((len(self.iface), 3))]
             self.fluid_work = 0.0
+            self.closure_max: dict = {}
             self._record(self.state, self.loads, None, 0, [0.0], 0, 0.0)
             self._save_checkpoint(self.runner.time_name)
 
@@ -152,7 +191,8 @@ class CoupledRun:
         ckpt = self.out / CHECKPOINT_DIR
         ckpt.mkdir(exist_ok=True)
         meta = json.dumps({"step": self.step, "t": self.state.t,
-                           "fluid_time_name": fluid_time_name, "fluid_work": self.fluid_work})
+                           "fluid_time_name": fluid_time_name, "fluid_work": self.fluid_work,
+                           "closure_max": self.closure_max})
         arrays = {"u": self.state.u, "v": self.state.v, "a": self.state.a,
                   "forces": self._forces_array(self.loads),
                   "previous": np.array(self.previous[-3:]), "meta": np.array(meta)}
@@ -168,6 +208,7 @@ class CoupledRun:
         meta = json.loads(str(data["meta"]))
         self.step = int(meta["step"])
         self.fluid_work = float(meta["fluid_work"])
+        self.closure_max = dict(meta.get("closure_max", {}))  # absent in older checkpoints
         self.state = SolidState(data["u"], data["v"], data["a"], float(meta["t"]))
         forces = data["forces"]
         self.loads = Loads(nodal_forces=forces) if forces.size else Loads()
@@ -192,6 +233,44 @@ class CoupledRun:
         forces[self.iface[self.wall_to_iface]] = fluid.point_force
         return Loads(nodal_forces=forces)
 
+    def _closure(self, x: np.ndarray) -> Closure:
+        """Worst side-wall closure of interface displacement ``x`` (flat or (n, 3))."""
+        return self.cell.side_wall_closure(x)
+
+    def _closure_text(self, c: Closure) -> str:
+        return (f"side-wall closure {100 * c.value:.1f} % >= {100 * CLOSURE_LIMIT:.0f} % "
+                f"{c.where(self.scene.geometry.tube_half_length)}")
+
+    def _closed(self, c: Closure, step: int, t: float, stage: str, how: str) -> CavityClosed:
+        """The ``closed`` failure: where and when the walls reach the limit, and how we know.
+
+        ``c`` is the closure that tells (the converged step's, or the coupling's last
+        estimate of the step); the headline gives the limit when ``c`` is an estimate.
+        """
+        omega_t = self.scene.loading.omega * t
+        details = {"closure": c.value, "step": step, "omega_t": omega_t, "x": c.x, "y": c.y,
+                   "z": c.z, "stage": stage}
+        reached = c.value if stage == "converged" else CLOSURE_LIMIT
+        return CavityClosed(
+            f"cavity side walls {c.where(self.scene.geometry.tube_half_length)} reach "
+            f"{100 * reached:.0f} % closure at omega t = {omega_t:.3f} rad (step {step}, "
+            f"t = {t:.6g} s): {how}; contact is not modelled (the run stops at "
+            f"{100 * CLOSURE_LIMIT:.0f} % closure)", details)
+
+    def _predictor(self) -> np.ndarray:
+        """The first iterate: the highest extrapolation order whose wall is below the limit."""
+        for order in range(self.options.predictor_order, -1, -1):
+            x0 = predict(self.previous, order).ravel()
+            c = self._closure(x0)
+            if c.value < CLOSURE_LIMIT:
+                if order < self.options.predictor_order:
+                    log.info("step %d: predictor order %d (higher orders extrapolate the side "
+                             "walls to >= %.0f %% closure)", self.step + 1, order,
+                             100 * CLOSURE_LIMIT)
+                return x0
+        raise self._closed(c, self.step, self.state.t, "predictor",
+                           f"the last accepted step is at {100 * c.value:.0f} %")
+
     def _advance(self) -> None:
         start = time.perf_counter()
         scene = self.scene
@@ -204,29 +283,50 @@ class CoupledRun:
             t0 = time.perf_counter()
             try:
                 fluid = self.runner.step(t_n, dt, wall)
-            except (NegativeCellVolumeError, FoamFatalError) as exc:
-                # A later iterate that inverts cells (or crashes the motion solver on them)
-                # is the accelerator's overshoot: back off. The same on the first iterate,
-                # the predictor, is a real failure.
+            except FoamError as exc:
+                self.timers.fluid += time.perf_counter() - t0
+                # A later iterate that inverts cells, crashes the motion solver or stalls the
+                # pressure solver is the accelerator's overshoot: back off. The same on the
+                # first iterate, the predictor, is a real failure.
                 if not trial:
                     raise
                 raise RejectedIterate(str(exc).splitlines()[0]) from exc
             t1 = time.perf_counter()
+            self.timers.fluid += t1 - t0
             loads = self._interface_forces(fluid)
             try:
                 state, info = self.cell.solve(self.state, t_next, loads, start_loads=self.loads)
             except RuntimeError as exc:  # Newton failed under an overshooting iterate's load
+                self.timers.solid += time.perf_counter() - t1
                 if not trial:
                     raise
                 raise RejectedIterate(str(exc)) from exc
-            self.timers.fluid += t1 - t0
             self.timers.solid += time.perf_counter() - t1
             trial.update(fluid=fluid, loads=loads, state=state,
                          newton=trial.get("newton", 0) + info.total_iterations)
             return np.asarray(state.u[self.iface]).ravel()
 
-        x0 = predict(self.previous, self.options.predictor_order).ravel()
-        result = solve_step(operator, x0, self.accelerator, self.options)
+        refused: list[Closure] = []
+
+        def admissible(x: np.ndarray) -> str | None:
+            c = self._closure(x)
+            if c.value < CLOSURE_LIMIT:
+                return None
+            refused.append(c)
+            return self._closure_text(c)
+
+        x0 = self._predictor()
+        try:
+            result = solve_step(operator, x0, self.accelerator, self.options, admissible)
+        except InadmissibleIterate as exc:
+            last = refused[-1]
+            raise self._closed(
+                last, self.step + 1, t_next, "coupling",
+                f"the coupling's estimate of the step closes them to {100 * last.value:.0f} % "
+                f"({exc}); the fluid mesh was not moved there") from exc
+        if refused:
+            log.info("step %d: %d coupling iterates held back at the closure limit",
+                     self.step + 1, len(refused))
         x_new = result.x.reshape(-1, 3)
         # Work of the wall on the fluid: -(mean force of the fluid on the wall) . (wall motion).
         f_old = self._forces_array(self.loads)
@@ -236,6 +336,11 @@ class CoupledRun:
         self.state, self.loads = trial["state"], trial["loads"]
         self.previous = (self.previous + [x_new])[-3:]
         self.step += 1
+        c = self._closure(x_new)
+        if c.value > self.closure_max.get("value", -np.inf):
+            self.closure_max = {"value": c.value, "step": self.step,
+                                "omega_t": scene.loading.omega * self.state.t,
+                                "x": c.x, "y": c.y, "z": c.z}
         self._record(self.state, self.loads, trial["fluid"], trial["newton"], result.residuals,
                      result.iterations, time.perf_counter() - start)
         # Checkpoint first, then let the runner prune t_n: a kill in between leaves a
@@ -259,52 +364,52 @@ class CoupledRun:
         self.last_row = row
 
     def _check_closure(self) -> None:
-        row = self.last_row
-        worst = max(row["closure_mid"], row["closure_exit"])
-        if worst >= CLOSURE_LIMIT:
-            where = "exit" if row["closure_exit"] >= row["closure_mid"] else "mid-length"
-            raise RunFailed(
-                f"cavity side walls reach {100 * worst:.0f} % closure at {where} "
-                f"(omega t = {row['omega_t']:.3f} rad, step {self.step}); contact is not "
-                f"modelled. Finished steps are in {self.history.path}")
+        """Stop (``CavityClosed``) if the accepted step's side wall is at the limit anywhere."""
+        c = self._closure(self.state.u[self.iface])
+        if c.value >= CLOSURE_LIMIT:
+            raise self._closed(c, self.step, self.state.t, "converged",
+                               "the converged step, accepted and kept")
 
     # ------------------------------------------------------------------ the loop
     def run(self, progress: bool = True) -> RunResult:
         scene = self.scene
-        status, reason = "finished", ""
+        status, reason, closed_at = "finished", "", None
         bar = tqdm(total=scene.n_steps, initial=self.step, desc=scene.name, unit="step",
                    disable=not progress)
         try:
             while self.step < scene.n_steps:
                 start = time.perf_counter()
-                self._advance()
-                self.timers.total += time.perf_counter() - start
+                try:
+                    self._advance()
+                finally:
+                    self.timers.total += time.perf_counter() - start
                 row = self.last_row
                 bar.update(1)
                 bar.set_postfix(cycle=f"{row['t'] / scene.period:.2f}",
                                 its=row["coupling_iterations"],
                                 res=f"{row['coupling_residual']:.1e}")
                 self._check_closure()
+        except CavityClosed as exc:
+            status, reason, closed_at = "closed", str(exc), exc.details
         except CouplingDivergence as exc:
             status, reason = "diverged", (f"coupling failed in step {self.step + 1} "
                                           f"(t = {(self.step + 1) * scene.time_step:.6g} s): {exc}")
         except FoamError as exc:
             log.debug("fluid failure", exc_info=True)
             status, reason = "fluid_failed", f"fluid solver failed in step {self.step + 1}: {exc}"
-        except RunFailed as exc:
-            status, reason = "closed", str(exc)
         except RuntimeError as exc:
             status, reason = "solid_failed", f"step {self.step + 1}: {exc}"
         finally:
             bar.close()
-        summary = self.summarise(status, reason)
+        summary = self.summarise(status, reason, closed_at)
         if status != "finished":
             raise RunFailed(f"{reason}\nlogs: {self.out / FLUID_DIR / 'logs'}; "
                             f"finished steps: {self.history.path}; summary: "
                             f"{self.out / 'summary.json'}")
         return RunResult(self.out, summary, self.history.path, self.timers)
 
-    def summarise(self, status: str, reason: str = "") -> dict:
+    def summarise(self, status: str, reason: str = "", closed_at: dict | None = None) -> dict:
+        """Write ``summary.json`` (status, reason, figures of the steady cycle if there is one)."""
         h = self.history.arrays()
         summary: dict = {"status": status, "reason": reason, "steps": int(self.step),
                          "wall_time_s": self.timers.total,
@@ -312,6 +417,10 @@ class CoupledRun:
                                           "other": self.timers.other()},
                          "mean_coupling_iterations": float(np.nanmean(h["coupling_iterations"][1:]))
                          if len(h["step"]) > 1 else float("nan"),
+                         "closure_max": self.closure_max.get("value", 0.0),
+                         "closure_max_at": {k: v for k, v in self.closure_max.items() if k != "value"},
+                         "closure_limit": CLOSURE_LIMIT,
+                         **({"closed_at": closed_at} if closed_at else {}),
                          "pi_groups": pi_groups(self.scene).as_dict()}
         try:
             summary |= cycle_figures(self.scene, h)

@@ -7,6 +7,18 @@ Boundary conditions of the modelled quarter (reference study):
 - ``z = 0`` and the exit ``z = L_T``: ``u_z = 0``.
 
 Used by the dry cell (no fluid) and by the coupled run (interface forces from the fluid).
+
+Side-wall closure
+-----------------
+The modelled quarter has the symmetry plane ``x = 0`` between the two side walls of the
+cavity, so the gap between opposite side walls at a wall point is twice its distance to
+that plane. The closure of a side-wall node with initial position ``x0`` is
+``1 - (x0 + u_x) / x0 = -u_x / x0``: 0 for the undeformed gap, 1 when the walls touch (at
+that node's current y and z; the mirror image of a node lies at the same y and z). On
+the bilinear wall facets the distance to ``x = 0`` is smallest at a node, so the largest
+nodal closure is the closure of the discrete wall. The side wall is the cavity wall from
+``y = 0`` to the split point (``CrossSection.side``); the end (``x`` down to 0 at the top)
+does not close against anything.
 """
 
 from __future__ import annotations
@@ -14,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from solid import (DynamicOptions, DynamicSolver, FacetSet, Loads, NeoHookean, NewtonOptions,
                    SaintVenantKirchhoff, SolidModel, SolidState, StaticSolver, SolveInfo,
@@ -43,6 +56,58 @@ def _side_wall_probe(meshes: CellMeshes, z_target: float) -> int:
     x_wall = pts[on_plane, 0].max()
     wall = on_plane[np.isclose(pts[on_plane, 0], x_wall, rtol=1e-9)]
     return int(wall[np.argmin(np.abs(pts[wall, 2] - z_target))])
+
+
+def side_wall_nodes(meshes: CellMeshes) -> NDArray[np.int64]:
+    """Positions in ``meshes.solid_interface_nodes`` of the nodes on the cavity side walls.
+
+    Every interface node from ``y = 0`` up to the side piece's split point (every z),
+    including the split point itself (for square-ended shapes the corner ``(a, h)``),
+    excluding the cavity end.
+    """
+    pts = meshes.solid.points[meshes.solid_interface_nodes]
+    (x_split, y_split), = meshes.section.side(np.array([1.0]))[0]
+    tol = 1e-9 * max(meshes.section.cavity_half_height, meshes.section.half_gap)
+    below = pts[:, 1] < y_split - tol
+    at_split = (np.abs(pts[:, 1] - y_split) <= tol) & (pts[:, 0] >= x_split - tol)
+    side = np.flatnonzero(below | at_split)
+    if side.size == 0 or np.any(pts[side, 0] <= tol):
+        raise RuntimeError("side_wall_nodes: no side-wall nodes with x > 0 found; "
+                           "the mesh does not have the expected topology")
+    return side
+
+
+@dataclass(frozen=True)
+class Closure:
+    """The worst side-wall closure of one interface displacement.
+
+    Attributes
+    ----------
+    value : float
+        Largest closure ``-u_x / x0`` over the side-wall nodes (1; 0 open, 1 touching,
+        > 1 the wall has crossed the symmetry plane).
+    node : int
+        Position of the worst node in the solid interface node list.
+    x, y, z : float
+        Initial coordinates of the worst node (m).
+    """
+
+    value: float
+    node: int
+    x: float
+    y: float
+    z: float
+
+    def where(self, tube_half_length: float) -> str:
+        """Where the worst node is, in words: the exit, the tube centre, or a z (mm)."""
+        tol = 1e-6 * tube_half_length
+        if abs(self.z - tube_half_length) <= tol:
+            at = "at the exit"
+        elif abs(self.z) <= tol:
+            at = "at the tube centre"
+        else:
+            at = f"at {100 * self.z / tube_half_length:.0f} % of the half length"
+        return f"{at} (z = {1e3 * self.z:.3g} mm, y = {1e3 * self.y:.3g} mm)"
 
 
 @dataclass
@@ -76,6 +141,8 @@ class SolidCell:
         self.top_area = 0.5 * g.cell_width * g.tube_half_length
         self.probe_mid = _side_wall_probe(self.meshes, 0.5 * g.tube_half_length)
         self.probe_exit = _side_wall_probe(self.meshes, g.tube_half_length)
+        self.side_wall = side_wall_nodes(self.meshes)
+        self._side_x0 = mesh.points[self.meshes.solid_interface_nodes[self.side_wall]]
         self.cavity_volume0 = self.cavity_volume(self.initial_state())
 
     def initial_state(self) -> SolidState:
@@ -107,6 +174,23 @@ class SolidCell:
         return new, info
 
     # ------------------------------------------------------------------ observables
+    def side_wall_closure(self, u_interface: np.ndarray) -> Closure:
+        """Worst side-wall closure of an interface displacement (see the module docstring).
+
+        Parameters
+        ----------
+        u_interface : (n, 3) or (3 n,) array
+            Displacement (m) of the interface nodes, in ``meshes.solid_interface_nodes``
+            order (the coupling iterate ``x`` or ``state.u[interface nodes]``).
+        """
+        u = np.asarray(u_interface, dtype=float).reshape(-1, 3)[self.side_wall]
+        closure = -u[:, 0] / self._side_x0[:, 0]
+        if not np.all(np.isfinite(closure)):
+            return Closure(float("inf"), -1, float("nan"), float("nan"), float("nan"))
+        k = int(np.argmax(closure))
+        x, y, z = self._side_x0[k]
+        return Closure(float(closure[k]), int(self.side_wall[k]), float(x), float(y), float(z))
+
     def cavity_volume(self, state: SolidState) -> float:
         """Cavity volume of the modelled quarter (m^3)."""
         return enclosed_volume(self.model, state, self.interface, axis=0)
