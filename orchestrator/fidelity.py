@@ -22,7 +22,8 @@ from .pi_groups import REYNOLDS_STOKES, SOLID_INERTIA_QUASI_STATIC, pi_groups
 from .scene import Scene
 
 #: Largest H / L_T for the slice model. Measured (bench/tradeoff.py): at the default
-#: H / L_T = 0.2 the slice Sigma is within a few % of the 3D run's.
+#: H / L_T = 0.2 the slice Sigma is 1.7-1.9 % above the 3D run's on the same mesh level at
+#: omega*mu = 10, 90 and 200 pi Pa (the end regions, ~H long, are where it differs).
 SLENDER = 0.25
 
 
