@@ -123,7 +123,6 @@ class CrossSectionModel:
                                                  linear_solver="scipy"))  # tiny systems
         self.wall = FacetSet.from_quads(self.model, m.facets["interface"])
         self.length = meshes.thickness
-        self.width = 0.5 * scene.geometry.cell_width
 
         # Cavity quads with plane-node ids -> local cavity numbering for scikit-fem.
         plane = meshes.plane
@@ -498,10 +497,10 @@ class SliceRun:
         self.meshes = build_section_meshes(scene.geometry, scene.numerics.mesh)
         self.section = CrossSectionModel(scene, self.meshes)
         self.stations = Stations(self.meshes.z)
-        self.key = json.dumps(scene_to_dict(scene)["geometry"] | {
-            "mesh": scene.numerics.mesh, "tube": scene_to_dict(scene)["tube"],
-            "matrix": scene_to_dict(scene)["matrix"], "amplitude": scene.amplitude,
-            "version": TABLE_VERSION},
+        # what the section table depends on (its pressure range grows as a run needs)
+        d = scene_to_dict(scene)
+        self.key = json.dumps({k: d[k] for k in ("geometry", "tube", "matrix")} | {
+            "mesh": scene.numerics.mesh, "amplitude": scene.amplitude, "version": TABLE_VERSION},
             sort_keys=True)
         ckpt = self.out / CHECKPOINT_DIR / CHECKPOINT_FILE
         resuming = resume and ckpt.exists()
