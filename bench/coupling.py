@@ -27,17 +27,16 @@ are kept.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import os
 import shutil
-import signal
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _common import merge_json, print_table, run_budgeted, to_float as _f, write_csv
 
 RESULTS = Path(__file__).parent / "results"
 SCENE = Path(__file__).resolve().parents[1] / "cases" / "default.toml"
@@ -138,13 +137,6 @@ def measure(level: str, method: str, steps: int | None, relaxation: float, out: 
     return row
 
 
-def _f(v) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
-
-
 def partial_row(level: str, method: str, steps: int | None, out: Path, wall: float) -> dict:
     """What a run stopped by the budget reached, from its history file."""
     import numpy as np
@@ -178,23 +170,13 @@ def run_child(level: str, method: str, steps: int | None, a) -> dict:
     if steps is not None:
         cmd += ["--steps", str(steps)]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        stdout, _ = proc.communicate(timeout=a.budget)
-        if proc.returncode != 0:
-            row = partial_row(level, method, steps, out, time.perf_counter() - t0)
-            row |= {"status": "error", "reason": f"child exit {proc.returncode}"}
-        else:
-            row = json.loads(stdout.strip().splitlines()[-1])
-    except subprocess.TimeoutExpired:
-        # The child and the OpenFOAM processes it started are in their own session.
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    code, stdout, _ = run_budgeted(cmd, a.budget)
+    if code == 0:
+        row = json.loads(stdout.strip().splitlines()[-1])
+    else:  # an error, or the budget stopped it (status "timeout")
         row = partial_row(level, method, steps, out, time.perf_counter() - t0)
+        if code is not None:
+            row |= {"status": "error", "reason": f"child exit {code}"}
     if not a.keep:
         shutil.rmtree(out, ignore_errors=True)
     else:
@@ -218,41 +200,13 @@ def add_agreement(rows: list[dict]) -> None:
             r[key] = abs(x - y) / abs(y) if y else math.nan
 
 
-def fmt(v) -> str:
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else f"{v:.4g}"
-    return "" if v is None else str(v)
-
-
-def print_table(rows: list[dict], cols: list[str]) -> None:
-    cells = [[fmt(r.get(c)) for c in cols] for r in rows]
-    widths = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
-    print(" | ".join(c.rjust(w) for c, w in zip(cols, widths)))
-    print("-+-".join("-" * w for w in widths))
-    for x in cells:
-        print(" | ".join(v.rjust(w) for v, w in zip(x, widths)))
-
-
 def save(rows: list[dict]) -> None:
     """Write the rows, keeping the rows of the other study from an earlier run."""
     RESULTS.mkdir(exist_ok=True)
-    path = RESULTS / "coupling.json"
-    old = []
-    if path.exists():
-        try:
-            old = json.loads(path.read_text())
-        except ValueError:
-            old = []
-    studies = {r["study"] for r in rows}
-    rows = [r for r in old if r.get("study") not in studies] + rows
-    path.write_text(json.dumps(rows, indent=2, default=float) + "\n")
-    flat = [{k: (json.dumps(v) if isinstance(v, dict) else v) for k, v in r.items()
-             if not k.endswith("_steps")} for r in rows]
-    keys = list(dict.fromkeys(k for r in flat for k in r))
-    with (RESULTS / "coupling.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, keys)
-        w.writeheader()
-        w.writerows(flat)
+    rows = merge_json(RESULTS / "coupling.json", rows, key=lambda r: r.get("study"))
+    write_csv(RESULTS / "coupling.csv",
+              [{k: (json.dumps(v) if isinstance(v, dict) else v) for k, v in r.items()
+                if not k.endswith("_steps")} for r in rows])
 
 
 def main() -> None:
@@ -295,7 +249,7 @@ def main() -> None:
                 "iters_mean", "iters_max", "step_s", "fluid_s_step", "solid_s_step",
                 "other_s_step", "other_pct", "fluid_s_run", "stress_avg", "p_center",
                 "d_stress_rel", "d_p_center_rel"]
-    print_table(rows, cols)
+    print_table(rows, cols, right=True)
     print("\nother (s per run): " + "; ".join(
         f"{r['level']} {r['method']}: " + ", ".join(f"{k} {v:.2f}" for k, v in r["other_parts_s"].items())
         for r in rows if "other_parts_s" in r))

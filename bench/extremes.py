@@ -26,17 +26,16 @@ bench/results/extremes.{csv,json} (rows of cases not run this time are kept).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import os
 import shutil
-import signal
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _common import fmt, merge_json, print_table, run_budgeted, to_float as _f, write_csv
 
 RESULTS = Path(__file__).parent / "results"
 SCENE = Path(__file__).resolve().parents[1] / "cases" / "default.toml"
@@ -102,38 +101,23 @@ def measure(name: str, level: str, cycles: float, steps_per_cycle: int, out: Pat
     }
 
 
-def _f(v) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
-
-
 def run_child(name: str, a) -> dict:
     """One case in its own process (and session, so a budget kill takes OpenFOAM along)."""
     out = Path(tempfile.mkdtemp(prefix="bench-extremes-"))
     cmd = [sys.executable, __file__, "--child", name, "--out", str(out), "--level", a.level,
            "--cycles", repr(a.cycles), "--steps-per-cycle", str(a.steps_per_cycle)]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
     row = {"case": name, "level": a.level, "overrides": " ".join(EXTREMES[name][0]),
            "expected": EXTREMES[name][1], "as_expected": False}
-    try:
-        stdout, _ = proc.communicate(timeout=a.budget)
-        if proc.returncode == 0:
-            row = json.loads(stdout.strip().splitlines()[-1])
-        else:
-            row |= {"status": "error", "wall_s": time.perf_counter() - t0,
-                    "reason": f"bench child exited with code {proc.returncode} (a traceback: a bug)"}
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    code, stdout, _ = run_budgeted(cmd, a.budget)
+    if code == 0:
+        row = json.loads(stdout.strip().splitlines()[-1])
+    elif code is None:
         row |= {"status": "timeout", "wall_s": time.perf_counter() - t0,
                 "reason": f"stopped by --budget {a.budget:.0f} s"}
+    else:
+        row |= {"status": "error", "wall_s": time.perf_counter() - t0,
+                "reason": f"bench child exited with code {code} (a traceback: a bug)"}
     if a.keep:
         row["out"] = str(out)
     else:
@@ -141,49 +125,15 @@ def run_child(name: str, a) -> dict:
     return row
 
 
-def fmt(v) -> str:
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else f"{v:.4g}"
-    return "" if v is None else str(v)
-
-
 COLUMNS = ["case", "status", "sigma", "energy_balance_error", "its_per_step", "steps_done",
            "steps_requested", "closure_max", "wall_s", "reason"]
-
-
-def print_table(rows: list[dict], width: int = 110) -> None:
-    """The table; reasons are cut to ``width`` characters (the JSON has them whole)."""
-    cells = [[fmt(r.get(c)) if c != "reason" else fmt(r.get(c))[:width] for c in COLUMNS]
-             for r in rows]
-    widths = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(COLUMNS)]
-    print(" | ".join(c.ljust(w) for c, w in zip(COLUMNS, widths)))
-    print("-+-".join("-" * w for w in widths))
-    for x in cells:
-        print(" | ".join(v.ljust(w) for v, w in zip(x, widths)))
 
 
 def save(rows: list[dict]) -> None:
     """Write the rows, keeping earlier rows of cases (at a level) not run this time."""
     RESULTS.mkdir(exist_ok=True)
-    path = RESULTS / "extremes.json"
-    old = []
-    if path.exists():
-        try:
-            old = json.loads(path.read_text())
-        except ValueError:
-            old = []
-    done = {(r["case"], r["level"]) for r in rows}
-    rows = [r for r in old if (r.get("case"), r.get("level")) not in done] + rows
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(rows, indent=2, default=float) + "\n")
-    os.replace(tmp, path)
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    tmp = RESULTS / "extremes.csv.tmp"
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, keys)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, RESULTS / "extremes.csv")
+    rows = merge_json(RESULTS / "extremes.json", rows, key=lambda r: (r.get("case"), r.get("level")))
+    write_csv(RESULTS / "extremes.csv", rows)
 
 
 def main() -> None:
@@ -211,7 +161,8 @@ def main() -> None:
               f"{row.get('steps_done')}/{row.get('steps_requested')} steps, "
               f"{fmt(row.get('wall_s'))} s", file=sys.stderr, flush=True)
         save(rows)
-    print_table(rows)
+    # reasons cut to 110 characters (the JSON has them whole)
+    print_table(rows, COLUMNS, cut={"reason": 110})
     surprises = [r["case"] for r in rows if not r.get("as_expected")]
     if surprises:
         print(f"\nnot as expected: {', '.join(surprises)}")

@@ -23,16 +23,16 @@ and noisy: compare times measured in one invocation, and read the ``load`` colum
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import os
 import shutil
-import subprocess
 import sys
 import time
 import tomllib
 from pathlib import Path
+
+from _common import run_budgeted, write_atomic, write_csv
 
 RESULTS = Path(__file__).parent / "results"
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,13 +114,10 @@ def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool) -> dict:
         if resume:
             cmd.append("--resume")
         print(f"[{scene_name}] {name}: {'resuming' if resume else 'running'}", flush=True)
-        try:
-            proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=budget)
-            status = "finished" if proc.returncode == 0 else "failed"
-            if proc.returncode != 0:
-                print(proc.stderr[-800:], file=sys.stderr)
-        except subprocess.TimeoutExpired:
-            status = "timeout"
+        code, _, stderr = run_budgeted(cmd, budget, stderr=True, cwd=ROOT)
+        status = {0: "finished", None: "timeout"}.get(code, "failed")
+        if status == "failed":
+            print(stderr[-800:], file=sys.stderr)
     row = {"scene": scene_name, "label": name, "model": model, "mesh": mesh, "steps": steps,
            "tolerance": tol if tol is not None else "", "status": status, "reused": reused,
            "load": round(os.getloadavg()[0], 2)}
@@ -230,11 +227,8 @@ def main() -> None:
                              r["steps"]))
     add_errors(rows)
     RESULTS.mkdir(exist_ok=True)
-    with (RESULTS / "tradeoff.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-    (RESULTS / "tradeoff.json").write_text(json.dumps(rows, indent=1, default=str) + "\n")
+    write_csv(RESULTS / "tradeoff.csv", rows, list(COLUMNS))
+    write_atomic(RESULTS / "tradeoff.json", json.dumps(rows, indent=1, default=str) + "\n")
     plot(rows, RESULTS / "tradeoff.png")
     shown = ("scene", "label", "status", "sigma", "sigma_error", "p_center_max",
              "p_center_error", "wall_s", "speedup", "load", "reused")
