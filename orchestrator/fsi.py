@@ -60,7 +60,7 @@ from .coupling import (CouplingDivergence, CouplingOptions, InadmissibleIterate,
 from .history import HISTORY_FILE, History
 from .mesh import CellMeshes, build_meshes
 from .pi_groups import pi_groups
-from .post import HYSTERESIS_FILE, cycle_figures, plot_hysteresis, write_summary
+from .post import finish_summary
 from .scene import Scene, write_scene
 from .solid_cell import Closure, SolidCell
 from .vtk_series import VtuSeries
@@ -422,14 +422,7 @@ class CoupledRun:
                          "closure_limit": CLOSURE_LIMIT,
                          **({"closed_at": closed_at} if closed_at else {}),
                          "pi_groups": pi_groups(self.scene).as_dict()}
-        try:
-            summary |= cycle_figures(self.scene, h)
-            plot_hysteresis(self.scene, h, self.out / HYSTERESIS_FILE)
-        except ValueError as exc:  # less than one full cycle
-            summary["efficiency"] = float("nan")
-            summary["note"] = str(exc)
-        write_summary(self.out, summary)
-        return summary
+        return finish_summary(self.scene, h, self.out, summary)
 
 
 def run_coupled(scene: Scene, out: str | Path, resume: bool = False, progress: bool = True,

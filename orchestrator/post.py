@@ -51,6 +51,22 @@ def cycle_figures(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, Any]:
     return out
 
 
+def finish_summary(scene: Scene, h: Mapping[str, np.ndarray], out: Path, summary: dict,
+                   model: str = "") -> dict:
+    """Add the steady-cycle figures of a run's history to ``summary`` (or, with less than
+    one full cycle, ``efficiency = nan`` and a note), plot its hysteresis loop (titled with
+    ``model`` when given) and write ``summary.json``."""
+    try:
+        summary |= cycle_figures(scene, h)
+        title = f"{scene.name} ({model}): Sigma = {summary['efficiency']:.4f}" if model else None
+        plot_hysteresis(scene, h, Path(out) / HYSTERESIS_FILE, title=title)
+    except ValueError as exc:  # less than one full cycle
+        summary["efficiency"] = float("nan")
+        summary["note"] = str(exc)
+    write_summary(out, summary)
+    return summary
+
+
 def write_summary(out: Path, summary: Mapping[str, Any]) -> Path:
     """Write ``summary.json`` atomically."""
     path = Path(out) / SUMMARY_FILE

@@ -53,7 +53,7 @@ from .fsi import CHECKPOINT_DIR, CHECKPOINT_FILE, CLOSURE_LIMIT, RUN_COLUMNS, Ru
 from .history import HISTORY_FILE, History
 from .mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
 from .pi_groups import pi_groups
-from .post import HYSTERESIS_FILE, cycle_figures, plot_hysteresis, write_summary
+from .post import finish_summary
 from .scene import Scene, SceneError, scene_to_dict, write_scene
 from .solid_cell import materials
 
@@ -669,15 +669,7 @@ class SliceRun:
             "pi_groups": pi_groups(self.scene).as_dict()}
         if self.warnings:
             summary["warnings"] = self.warnings
-        try:
-            summary |= cycle_figures(self.scene, h)
-            plot_hysteresis(self.scene, h, self.out / HYSTERESIS_FILE,
-                            title=f"{self.scene.name} (slice): Sigma = {summary['efficiency']:.4f}")
-        except ValueError as exc:  # less than one full cycle
-            summary["efficiency"] = float("nan")
-            summary["note"] = str(exc)
-        write_summary(self.out, summary)
-        return summary
+        return finish_summary(self.scene, h, self.out, summary, model="slice")
 
 
 def run_slice(scene: Scene, out: str | Path, resume: bool = False, progress: bool = True) -> RunResult:
