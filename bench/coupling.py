@@ -63,13 +63,13 @@ def measure(level: str, method: str, steps: int | None, relaxation: float, out: 
     """One coupled run in ``out``; ``steps`` None: the default scene's whole length."""
     import numpy as np
 
-    from orchestrator.fsi import CoupledRun, RunFailed
-    from orchestrator.history import read_history
+    from orchestrator.models.fsi import CoupledRun, RunFailed
+    from orchestrator.outputs.history import read_history
 
     overrides = [f"numerics.mesh={level}", f"coupling.method={method}", "numerics.vtu_interval=0"]
     if method == "constant":
         overrides += [f"coupling.relaxation={relaxation}", "coupling.max_iterations=50"]
-    from orchestrator.scene import load_scene
+    from orchestrator.problem.scene import load_scene
     scene = load_scene(SCENE, overrides)
     if steps is not None:
         scene = load_scene(SCENE, overrides + [
@@ -141,7 +141,7 @@ def partial_row(level: str, method: str, steps: int | None, out: Path, wall: flo
     """What a run stopped by the budget reached, from its history file."""
     import numpy as np
 
-    from orchestrator.history import read_history
+    from orchestrator.outputs.history import read_history
 
     row = {"study": "steps" if steps is not None else "full", "level": level, "method": method,
            "status": "timeout", "steps_requested": steps, "run_wall_s": wall,

@@ -66,10 +66,10 @@ def measure(name: str, level: str, cycles: float, steps_per_cycle: int, out: Pat
     """Run one case in ``out``; the row of the table."""
     import numpy as np
 
-    from orchestrator.fsi import CoupledRun, RunFailed
-    from orchestrator.history import read_history
-    from orchestrator.pi_groups import pi_groups
-    from orchestrator.scene import load_scene
+    from orchestrator.models.fsi import CoupledRun, RunFailed
+    from orchestrator.outputs.history import read_history
+    from orchestrator.problem.pi_groups import pi_groups
+    from orchestrator.problem.scene import load_scene
 
     overrides, expected = EXTREMES[name]
     base = [f"numerics.mesh={level}", f"numerics.cycles={cycles!r}",

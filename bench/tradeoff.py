@@ -1,7 +1,7 @@
 """The speed-accuracy trade: mesh level x steps per cycle x coupling tolerance x fidelity.
 
 For each scene (the default point and two more at small and large omega*mu) every
-configuration of the plan runs as ``macfsi run`` would (``orchestrator.simulate.run_scene``,
+configuration of the plan runs as ``macfsi run`` would (``orchestrator.workflows.simulate.run_scene``,
 each in its own process, ``--budget`` seconds at most) into
 ``bench/results/tradeoff/<scene>/<label>/``. Reported per run: Sigma, max p_center over the
 steady cycle, the wall time, and the errors of both against the scene's reference run:
@@ -80,7 +80,7 @@ def overrides(scene: str, model: str, mesh: str, steps: int, tol: float | None) 
 
 def _finished(out: Path, scene) -> bool:
     """The run in ``out`` finished for this resolved scene."""
-    from orchestrator.scene import scene_to_dict
+    from orchestrator.problem.scene import scene_to_dict
 
     try:
         summary = json.loads((out / "summary.json").read_text())
@@ -92,8 +92,8 @@ def _finished(out: Path, scene) -> bool:
 
 
 def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool) -> dict:
-    from orchestrator.history import read_history
-    from orchestrator.scene import load_scene
+    from orchestrator.outputs.history import read_history
+    from orchestrator.problem.scene import load_scene
 
     model, mesh, steps, tol = cfg
     name = label(*cfg)
@@ -109,7 +109,7 @@ def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool) -> dict:
         status, reused = "busy", True
     if not reused:
         resume = (out / "checkpoint" / "state.npz").exists()
-        cmd = [sys.executable, "-m", "orchestrator.cli", "run", str(SCENE), "--out", str(out),
+        cmd = [sys.executable, "-m", "orchestrator.workflows.cli", "run", str(SCENE), "--out", str(out),
                "--quiet", *sum((["--set", o] for o in overrides(scene_name, *cfg)), [])]
         if resume:
             cmd.append("--resume")

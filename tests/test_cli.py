@@ -3,7 +3,7 @@
 import json
 import os
 
-from orchestrator.cli import main
+from orchestrator.workflows.cli import main
 
 
 def test_case_writes_a_runnable_directory(tmp_path, capsys):

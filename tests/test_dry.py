@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from orchestrator.cli import main
-from orchestrator.energy import cycle_energy
-from orchestrator.history import History
-from orchestrator.scene import load_scene
+from orchestrator.workflows.cli import main
+from orchestrator.outputs.energy import cycle_energy
+from orchestrator.outputs.history import History
+from orchestrator.problem.scene import load_scene
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
-from orchestrator.energy import cycle_energy, steady_cycle
+from orchestrator.outputs.energy import cycle_energy, steady_cycle
 
 OMEGA = 2 * math.pi * 10.0
 T = 2 * math.pi / OMEGA

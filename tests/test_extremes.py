@@ -16,12 +16,12 @@ import pytest
 
 from orchestrator.coupling import (CouplingOptions, InadmissibleIterate, make_accelerator,
                                    solve_step)
-from orchestrator.fsi import CLOSURE_LIMIT, CoupledRun, RunFailed
-from orchestrator.history import HISTORY_FILE, read_history
-from orchestrator.mesh import LEVELS, build_meshes, corner_jacobians
-from orchestrator.post import cycle_figures
-from orchestrator.scene import load_scene
-from orchestrator.solid_cell import SolidCell
+from orchestrator.models.fsi import CLOSURE_LIMIT, CoupledRun, RunFailed
+from orchestrator.outputs.history import HISTORY_FILE, read_history
+from orchestrator.problem.mesh import LEVELS, build_meshes, corner_jacobians
+from orchestrator.outputs.summary import cycle_figures
+from orchestrator.problem.scene import load_scene
+from orchestrator.models.solid_cell import SolidCell
 
 pytestmark = pytest.mark.openfoam
 
@@ -202,7 +202,7 @@ def draft_runner(tmp_path_factory):
     from foam_case.case import write_case
     from foam_case.mesh import HexMesh
     from foam_case.runner import FoamRunner
-    from orchestrator.fsi import fluid_config
+    from orchestrator.models.fsi import fluid_config
 
     s = scene()
     m = build_meshes(s.geometry, "draft")
@@ -340,7 +340,7 @@ def test_reynolds_number_one(tmp_path):
     A quarter cycle finishes with the balances (the work on the fluid now includes its
     kinetic energy)."""
     s = scene("loading.omega=628.3185307179587", "fluid.mu=0.03")
-    from orchestrator.pi_groups import pi_groups
+    from orchestrator.problem.pi_groups import pi_groups
 
     assert pi_groups(s).reynolds == pytest.approx(1.0, rel=0.03)
     CoupledRun(s, tmp_path).run(progress=False)

@@ -4,11 +4,11 @@ import json
 
 import pytest
 
-from orchestrator.fidelity import SLENDER, choose_fidelity
-from orchestrator.fsi import RunFailed
-from orchestrator.pi_groups import REYNOLDS_STOKES, SOLID_INERTIA_QUASI_STATIC
-from orchestrator.scene import load_scene
-from orchestrator.simulate import run_scene
+from orchestrator.workflows.fidelity import SLENDER, choose_fidelity
+from orchestrator.models.fsi import RunFailed
+from orchestrator.problem.pi_groups import REYNOLDS_STOKES, SOLID_INERTIA_QUASI_STATIC
+from orchestrator.problem.scene import load_scene
+from orchestrator.workflows.simulate import run_scene
 
 
 def scene(*extra):

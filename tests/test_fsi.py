@@ -13,9 +13,9 @@ import time
 import numpy as np
 import pytest
 
-from orchestrator.fsi import CoupledRun, RunFailed
-from orchestrator.history import HISTORY_FILE, read_history
-from orchestrator.scene import load_scene
+from orchestrator.models.fsi import CoupledRun, RunFailed
+from orchestrator.outputs.history import HISTORY_FILE, read_history
+from orchestrator.problem.scene import load_scene
 
 pytestmark = pytest.mark.openfoam
 
@@ -72,7 +72,7 @@ def test_a_killed_run_resumes_to_the_same_results(reference_run, tmp_path):
     """kill -9 in the middle, then --resume: every step once, values equal to the
     uninterrupted run (relative 1e-6 of each column's range)."""
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "orchestrator.cli", "run", "cases/default.toml", "--out", str(out),
+    cmd = [sys.executable, "-m", "orchestrator.workflows.cli", "run", "cases/default.toml", "--out", str(out),
            "--quiet"] + [a for kv in SETTINGS for a in ("--set", kv)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
@@ -115,8 +115,8 @@ def test_vanishing_viscosity_gives_the_dry_cell(tmp_path):
     the fluid carries about half the peak stress) it is ~1e-6 of the peak. So the stress
     follows the dry cell's within 1e-4 of its peak and Sigma < 1e-4 (the elastic limit,
     Sigma = 0). Measured: 6.4e-7 and 1.7e-6."""
-    from orchestrator.dry import run_dry_cell
-    from orchestrator.post import cycle_figures
+    from orchestrator.models.dry import run_dry_cell
+    from orchestrator.outputs.summary import cycle_figures
 
     extra = ["loading.omega=6.283185307179586", "fluid.mu=1e-4", "numerics.steps_per_cycle=16",
              "numerics.cycles=1.5"]
@@ -157,7 +157,7 @@ def test_energy_balance_over_the_steady_cycle(tmp_path):
     """1.5 cycles at 24 steps per cycle: the loop area equals the work given to the fluid
     (its viscous dissipation; kinetic energy is negligible at Re ~ 1e-3) plus the change of
     stored energy within 3 % of the energy input (measured 1.7e-5); 0 < Sigma < 1."""
-    from orchestrator.post import cycle_figures
+    from orchestrator.outputs.summary import cycle_figures
 
     s = scene("numerics.cycles=1.5")
     CoupledRun(s, tmp_path).run(progress=False)

@@ -6,8 +6,9 @@ import time
 import numpy as np
 import pytest
 
-from orchestrator.geometry import cross_section
-from orchestrator.scene import CAVITY_SHAPES, GeometryConfig, SceneError, scene_from_dict
+from orchestrator.problem.geometry import cross_section
+from orchestrator.problem.geometry import CAVITY_SHAPES, GeometryConfig
+from orchestrator.problem.scene import SceneError, scene_from_dict
 
 #: A feasible gap for every shape (the 0.1 mm default is too narrow for ellipse and hourglass).
 GAPS = {"slot": 0.1e-3, "rounded_slot": 0.1e-3, "ellipse": 0.2e-3, "hourglass": 0.15e-3}

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from orchestrator.mapping import identity_mapping, make_mapping
+from orchestrator.coupling.mapping import identity_mapping, make_mapping
 
 R, L = 0.4e-3, 10e-3
 

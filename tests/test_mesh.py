@@ -6,10 +6,11 @@ import meshio
 import numpy as np
 import pytest
 
-from orchestrator.mesh import (CAVITY, FLUID_PATCHES, LEVELS, MATRIX, SOLID_FACETS, TUBE,
+from orchestrator.problem.mesh import (CAVITY, FLUID_PATCHES, LEVELS, MATRIX, SOLID_FACETS, TUBE,
                                build_meshes, corner_jacobians, graded_layers, hex_volumes,
                                plot_cross_section, write_vtu)
-from orchestrator.scene import CAVITY_SHAPES, GeometryConfig, SceneError
+from orchestrator.problem.geometry import CAVITY_SHAPES, GeometryConfig
+from orchestrator.problem.scene import SceneError
 
 from test_geometry import config
 

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from orchestrator.pi_groups import pi_groups
-from orchestrator.scene import load_scene
+from orchestrator.problem.pi_groups import pi_groups
+from orchestrator.problem.scene import load_scene
 
 
 def groups(omega_pi, omega_mu_pi):

@@ -15,12 +15,12 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
-from orchestrator.cli import main
-from orchestrator.history import HISTORY_FILE, History
-from orchestrator.report import (PV_TOLERANCE, SIGMA_TOLERANCE, build_report,
+from orchestrator.workflows.cli import main
+from orchestrator.outputs.history import HISTORY_FILE, History
+from orchestrator.workflows.report import (PV_TOLERANCE, SIGMA_TOLERANCE, build_report,
                                  compare_sigma_curves, relative_rms_difference, write_report)
-from orchestrator.scene import Scene, scene_to_dict, write_scene
-from orchestrator.sweep import (POINTS_DIR, POINTS_FILE, RESULT_TAIL, RESULTS_FILE, SWEEP_RECORD,
+from orchestrator.problem.scene import Scene, scene_to_dict, write_scene
+from orchestrator.workflows.sweep import (POINTS_DIR, POINTS_FILE, RESULT_TAIL, RESULTS_FILE, SWEEP_RECORD,
                                 resolve_point)
 
 PI = math.pi
@@ -47,7 +47,7 @@ class Spec:
 
 
 def make_sweep(root, specs: list[Spec], record: bool = True):
-    """A sweep directory as orchestrator.sweep writes it, with point ids p0000, p0001, ..."""
+    """A sweep directory as orchestrator.workflows.sweep writes it, with point ids p0000, p0001, ..."""
     keys = list(dict.fromkeys(k for s in specs for k in s.params))
     (root / POINTS_DIR).mkdir(parents=True)
     rows, scenes = [], {}

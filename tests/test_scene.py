@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from orchestrator.scene import Scene, SceneError, load_scene, scene_from_dict, write_scene
-from orchestrator.units import to_si
+from orchestrator.problem.scene import Scene, SceneError, load_scene, scene_from_dict, write_scene
+from orchestrator.problem.units import to_si
 
 DEFAULT = "cases/default.toml"
 

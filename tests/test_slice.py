@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 from foam_case.analytic import duct_resistance
-from orchestrator.dry import run_dry_cell
-from orchestrator.history import HISTORY_FILE, read_history
-from orchestrator.mesh import build_section_meshes
-from orchestrator.scene import SceneError, load_scene
-from orchestrator.slice import (FIELDS, CrossSectionModel, SectionTable, SliceRun, Stations,
+from orchestrator.models.dry import run_dry_cell
+from orchestrator.outputs.history import HISTORY_FILE, read_history
+from orchestrator.problem.mesh import build_section_meshes
+from orchestrator.problem.scene import SceneError, load_scene
+from orchestrator.models.slice import (FIELDS, CrossSectionModel, SectionTable, SliceRun, Stations,
                                 flow_step, run_slice)
-from orchestrator.fsi import RUN_COLUMNS, RunFailed
+from orchestrator.models.fsi import RUN_COLUMNS, RunFailed
 
 SLICE = ["numerics.fidelity=slice"]
 
@@ -197,7 +197,7 @@ def test_axial_strains_balance_the_total_axial_force(section, tmp_path):
     """Generalized plane strain along the tube: the total axial force (solid N - p a) is the
     same at every station, the strains integrate to zero, and a uniform pressure gives
     eps = 0 (to 1e-12)."""
-    from orchestrator.slice import axial_strains, section_values
+    from orchestrator.models.slice import axial_strains, section_values
 
     s = scene()
     table = SectionTable.build(section, s.amplitude, 5e6, n_v=5, n_p=5)

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator import sweep as sweep_module
-from orchestrator.cli import main
-from orchestrator.sweep import (FIGURES, SweepError, _point_lock, load_sweep, read_results,
+from orchestrator.workflows import sweep as sweep_module
+from orchestrator.workflows.cli import main
+from orchestrator.workflows.sweep import (FIGURES, SweepError, _point_lock, load_sweep, read_results,
                                 run_point, run_sweep)
 
 BASE = Path("cases/default.toml").resolve()
@@ -223,7 +223,7 @@ def test_dask_cluster_gives_the_results_of_the_process_pool(product_sweep, tmp_p
     import numpy as np
     from distributed import Client, LocalCluster
 
-    from orchestrator.history import read_history
+    from orchestrator.outputs.history import read_history
 
     path, pool_out = product_sweep
     out = tmp_path / "dask"
@@ -297,11 +297,11 @@ def test_a_killed_sweep_reruns_to_completion_with_every_point_once(tmp_path):
 
     import numpy as np
 
-    from orchestrator.history import read_history
+    from orchestrator.outputs.history import read_history
 
     path = sweep_file(tmp_path, '[grid.product]\n"fluid.mu" = [2.0, 4.5]\n')
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "orchestrator.cli", "sweep", str(path), "--out", str(out), "--quiet"]
+    cmd = [sys.executable, "-m", "orchestrator.workflows.cli", "sweep", str(path), "--out", str(out), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     step_file = out / "points" / "p0001" / "checkpoint" / "step.json"

@@ -9,8 +9,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .energy import cycle_energy, steady_cycle
-from .scene import Scene
+from orchestrator.outputs.energy import cycle_energy, steady_cycle
+from orchestrator.problem.scene import Scene
 
 SUMMARY_FILE = "summary.json"
 HYSTERESIS_FILE = "hysteresis.png"
@@ -25,7 +25,7 @@ def _finite_max(values: np.ndarray) -> float:
 def cycle_figures(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """Efficiency and peak values over the steady (last full) cycle of a history.
 
-    Energies are per unit cell volume (J/m^3); see :mod:`orchestrator.energy`.
+    Energies are per unit cell volume (J/m^3); see :mod:`orchestrator.outputs.energy`.
     """
     ce = cycle_energy(h["t"], h["strain"], h["stress_avg"], scene.period)
     cyc = steady_cycle(h["t"], scene.period)

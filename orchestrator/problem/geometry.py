@@ -22,7 +22,7 @@ Shapes (a = g/2 is the half gap):
     are mitred (the slot is the case w = 1).
 
 All lengths are metres. Everything here is cheap (a few ms): :func:`cross_section` runs
-during scene validation and raises :class:`~orchestrator.scene.SceneError` for a section
+during scene validation and raises :class:`~orchestrator.problem.fields.SceneError` for a section
 that does not fit.
 """
 
@@ -37,7 +37,25 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq
 from scipy.special import ellipe
 
-from .scene import GeometryConfig, SceneError
+from .fields import SceneError, choice, quantity
+
+CAVITY_SHAPES = ("slot", "rounded_slot", "ellipse", "hourglass")
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """Quarter cross-section x half length of one tube/matrix cell (SI)."""
+
+    cell_height: float = quantity(2.0e-3, "m", 0.0, doc="H, cell height along y (loading direction)")
+    cell_width: float = quantity(1.0e-3, "m", 0.0, doc="W, cell width along x")
+    tube_half_length: float = quantity(10.0e-3, "m", 0.0, doc="L_T, tube half-length along z")
+    cavity_shape: str = choice("slot", CAVITY_SHAPES, doc="cavity cross-section shape")
+    cavity_gap: float = quantity(0.1e-3, "m", 0.0, doc="cavity width along x (distance between side walls)")
+    tube_volume_fraction: float = quantity(0.243, "1", 0.0, 1.0, doc="tube wall material / cell")
+    fluid_volume_fraction: float = quantity(0.075, "1", 0.0, 1.0, doc="cavity / cell")
+    waist_ratio: float = quantity(0.5, "1", 0.0, 1.0, hi_open=False,
+                            doc="hourglass: gap at y=0 / gap at the ends")
+
 
 #: Where a smooth cavity wall is split into its side and end pieces (the mesh joins its side
 #: and end blocks there): the point whose outward normal makes this angle with the x axis.

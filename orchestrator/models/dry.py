@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .history import HISTORY_FILE, History
-from .mesh import build_meshes
-from .scene import Scene, write_scene
-from .solid_cell import SolidCell
-from .vtk_series import VtuSeries
+from orchestrator.outputs.history import HISTORY_FILE, History
+from orchestrator.problem.mesh import build_meshes
+from orchestrator.problem.scene import Scene, write_scene
+from orchestrator.models.solid_cell import SolidCell
+from orchestrator.outputs.vtk_series import VtuSeries
 
 log = logging.getLogger(__name__)
 

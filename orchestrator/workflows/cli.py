@@ -13,7 +13,7 @@ import logging
 import sys
 from pathlib import Path
 
-from .scene import SceneError, describe_keys, load_scene
+from orchestrator.problem.scene import SceneError, describe_keys, load_scene
 
 log = logging.getLogger("macfsi")
 
@@ -30,7 +30,7 @@ def cmd_keys(args: argparse.Namespace) -> int:
 
 
 def cmd_pi(args: argparse.Namespace) -> int:
-    from .pi_groups import pi_groups
+    from orchestrator.problem.pi_groups import pi_groups
 
     groups = pi_groups(load_scene(args.scene, args.overrides))
     if args.json:
@@ -40,7 +40,7 @@ def cmd_pi(args: argparse.Namespace) -> int:
         if key != "regime":
             print(f"{key:<20} {value:.6g}" if isinstance(value, float) else f"{key:<20} {value}")
     print(f"regime: {groups.regime()}")
-    from .fidelity import choose_fidelity
+    from orchestrator.workflows.fidelity import choose_fidelity
 
     choice = choose_fidelity(load_scene(args.scene, args.overrides))
     print(f"fidelity = auto would run: {choice.model} ({'; '.join(choice.reasons)})")
@@ -48,7 +48,7 @@ def cmd_pi(args: argparse.Namespace) -> int:
 
 
 def cmd_mesh(args: argparse.Namespace) -> int:
-    from .mesh import build_meshes, plot_cross_section, write_vtu
+    from orchestrator.problem.mesh import build_meshes, plot_cross_section, write_vtu
 
     scene = load_scene(args.scene, args.overrides)
     meshes = build_meshes(scene.geometry, scene.numerics.mesh)
@@ -63,7 +63,7 @@ def cmd_mesh(args: argparse.Namespace) -> int:
 
 
 def cmd_solid(args: argparse.Namespace) -> int:
-    from .dry import run_dry_cell
+    from orchestrator.models.dry import run_dry_cell
 
     scene = load_scene(args.scene, args.overrides)
     result = run_dry_cell(scene, args.out, progress=not args.quiet)
@@ -89,7 +89,7 @@ def _scene_or_case(args: argparse.Namespace):
 
 
 def cmd_case(args: argparse.Namespace) -> int:
-    from .fsi import write_case_dir
+    from orchestrator.models.fsi import write_case_dir
 
     scene = load_scene(args.scene, args.overrides)
     path = write_case_dir(scene, args.out)
@@ -98,7 +98,7 @@ def cmd_case(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .simulate import RunFailed, run_scene
+    from orchestrator.workflows.simulate import RunFailed, run_scene
 
     scene, out, existing = _scene_or_case(args)
     try:
@@ -131,7 +131,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import POINTS_DIR, load_sweep, run_sweep
+    from orchestrator.workflows.sweep import POINTS_DIR, load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
     where = (f"as Dask tasks on {args.scheduler}" if args.scheduler
@@ -152,7 +152,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from .report import REPORT_JSON, REPORT_MD, ReportError, write_report
+    from orchestrator.workflows.report import REPORT_JSON, REPORT_MD, ReportError, write_report
 
     try:
         _, text = write_report(args.dir, tolerance=args.tolerance)

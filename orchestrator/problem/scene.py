@@ -2,7 +2,7 @@
 
 Every field's unit, default and valid range is declared once, in the dataclasses below;
 defaults are the reference study (``shared/reference/seed-summary.md``). Values are SI
-inside the code; a scene file may write them with units (see :mod:`orchestrator.units`).
+inside the code; a scene file may write them with units (see :mod:`orchestrator.problem.units`).
 
 Example
 -------
@@ -22,30 +22,10 @@ from typing import Any, Mapping, Sequence
 
 import tomli_w
 
-from .units import to_si
+from .fields import SceneError, choice, integer, quantity
+from orchestrator.problem.geometry import GeometryConfig, cross_section
+from orchestrator.problem.units import to_si
 
-
-class SceneError(ValueError):
-    """Invalid scene: the message names the key, the value and the valid range."""
-
-
-def _q(default: Any, unit: str = "1", lo: float | None = None, hi: float | None = None,
-       lo_open: bool = True, hi_open: bool = True, doc: str = "") -> Any:
-    """A numeric field with its SI unit and valid range (open bounds by default)."""
-    return field(default=default, metadata=dict(unit=unit, lo=lo, hi=hi, lo_open=lo_open,
-                                                hi_open=hi_open, doc=doc))
-
-
-def _choice(default: str, choices: Sequence[str], doc: str = "") -> Any:
-    return field(default=default, metadata=dict(choices=tuple(choices), doc=doc))
-
-
-def _int(default: int, lo: int, hi: int | None = None, doc: str = "") -> Any:
-    return field(default=default, metadata=dict(integer=True, lo=lo, hi=hi, lo_open=False,
-                                                hi_open=False, unit="1", doc=doc))
-
-
-CAVITY_SHAPES = ("slot", "rounded_slot", "ellipse", "hourglass")
 MESH_LEVELS = ("draft", "coarse", "medium", "fine")
 FIDELITIES = ("3d", "slice", "auto")
 COUPLING_METHODS = ("constant", "aitken", "iqn-ils")
@@ -53,72 +33,57 @@ SOLID_DYNAMICS = ("quasi-static", "dynamic")
 
 
 @dataclass(frozen=True)
-class GeometryConfig:
-    """Quarter cross-section x half length of one tube/matrix cell (SI)."""
-
-    cell_height: float = _q(2.0e-3, "m", 0.0, doc="H, cell height along y (loading direction)")
-    cell_width: float = _q(1.0e-3, "m", 0.0, doc="W, cell width along x")
-    tube_half_length: float = _q(10.0e-3, "m", 0.0, doc="L_T, tube half-length along z")
-    cavity_shape: str = _choice("slot", CAVITY_SHAPES, doc="cavity cross-section shape")
-    cavity_gap: float = _q(0.1e-3, "m", 0.0, doc="cavity width along x (distance between side walls)")
-    tube_volume_fraction: float = _q(0.243, "1", 0.0, 1.0, doc="tube wall material / cell")
-    fluid_volume_fraction: float = _q(0.075, "1", 0.0, 1.0, doc="cavity / cell")
-    waist_ratio: float = _q(0.5, "1", 0.0, 1.0, hi_open=False,
-                            doc="hourglass: gap at y=0 / gap at the ends")
-
-
-@dataclass(frozen=True)
 class TubeConfig:
     """Saint Venant-Kirchhoff tube wall."""
 
-    E: float = _q(2000e6, "Pa", 0.0, doc="Young's modulus")
-    nu: float = _q(0.35, "1", -1.0, 0.5, doc="Poisson's ratio")
-    rho: float = _q(1100.0, "kg/m^3", 0.0, doc="density")
+    E: float = quantity(2000e6, "Pa", 0.0, doc="Young's modulus")
+    nu: float = quantity(0.35, "1", -1.0, 0.5, doc="Poisson's ratio")
+    rho: float = quantity(1100.0, "kg/m^3", 0.0, doc="density")
 
 
 @dataclass(frozen=True)
 class MatrixConfig:
     """Nearly incompressible Neo-Hookean matrix."""
 
-    G: float = _q(10e6, "Pa", 0.0, doc="shear modulus")
-    nu: float = _q(0.4995, "1", -1.0, 0.5, doc="Poisson's ratio")
-    rho: float = _q(1100.0, "kg/m^3", 0.0, doc="density")
+    G: float = quantity(10e6, "Pa", 0.0, doc="shear modulus")
+    nu: float = quantity(0.4995, "1", -1.0, 0.5, doc="Poisson's ratio")
+    rho: float = quantity(1100.0, "kg/m^3", 0.0, doc="density")
 
 
 @dataclass(frozen=True)
 class FluidConfig:
     """Incompressible Newtonian fluid in the cavity."""
 
-    rho: float = _q(970.0, "kg/m^3", 0.0, doc="density")
-    mu: float = _q(4.5, "Pa s", 0.0, doc="dynamic viscosity")
+    rho: float = quantity(970.0, "kg/m^3", 0.0, doc="density")
+    mu: float = quantity(4.5, "Pa s", 0.0, doc="dynamic viscosity")
 
 
 @dataclass(frozen=True)
 class LoadingConfig:
     """Top-face displacement v(t) = (A/2)(1 - cos(omega t)), A = amplitude_ratio * H."""
 
-    amplitude_ratio: float = _q(-0.0125, "1", -0.5, 0.0, doc="A/H (compression: negative)")
-    omega: float = _q(20.0 * math.pi, "rad/s", 0.0, doc="angular frequency")
+    amplitude_ratio: float = quantity(-0.0125, "1", -0.5, 0.0, doc="A/H (compression: negative)")
+    omega: float = quantity(20.0 * math.pi, "rad/s", 0.0, doc="angular frequency")
 
 
 @dataclass(frozen=True)
 class NumericsConfig:
-    mesh: str = _choice("coarse", MESH_LEVELS, doc="mesh level")
-    steps_per_cycle: int = _int(36, 4, doc="time steps per load cycle")
-    cycles: float = _q(1.5, "1", 0.0, doc="load cycles simulated (the last full one is the steady cycle)")
-    fidelity: str = _choice("3d", FIDELITIES, doc="3d coupled run, slice model, or automatic")
-    solid_dynamics: str = _choice("quasi-static", SOLID_DYNAMICS, doc="solid time integration")
-    vtu_interval: int = _int(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
+    mesh: str = choice("coarse", MESH_LEVELS, doc="mesh level")
+    steps_per_cycle: int = integer(36, 4, doc="time steps per load cycle")
+    cycles: float = quantity(1.5, "1", 0.0, doc="load cycles simulated (the last full one is the steady cycle)")
+    fidelity: str = choice("3d", FIDELITIES, doc="3d coupled run, slice model, or automatic")
+    solid_dynamics: str = choice("quasi-static", SOLID_DYNAMICS, doc="solid time integration")
+    vtu_interval: int = integer(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
 
 
 @dataclass(frozen=True)
 class CouplingConfig:
-    method: str = _choice("iqn-ils", COUPLING_METHODS, doc="Picard acceleration")
-    tolerance: float = _q(1e-4, "1", 0.0, 1.0, doc="relative interface displacement residual")
-    absolute_tolerance: float = _q(0.0, "m", 0.0, lo_open=False,
+    method: str = choice("iqn-ils", COUPLING_METHODS, doc="Picard acceleration")
+    tolerance: float = quantity(1e-4, "1", 0.0, 1.0, doc="relative interface displacement residual")
+    absolute_tolerance: float = quantity(0.0, "m", 0.0, lo_open=False,
                                    doc="or absolute residual norm (0: relative only)")
-    max_iterations: int = _int(50, 1, doc="Picard iterations per time step")
-    relaxation: float = _q(0.5, "1", 0.0, 1.0, hi_open=False,
+    max_iterations: int = integer(50, 1, doc="Picard iterations per time step")
+    relaxation: float = quantity(0.5, "1", 0.0, 1.0, hi_open=False,
                            doc="constant relaxation factor / Aitken's first factor")
 
 
@@ -288,8 +253,6 @@ def _check_consistency(scene: Scene) -> None:
         raise SceneError(f"geometry.cavity_gap = {g.cavity_gap:g} m must be < geometry.cell_width "
                          f"= {g.cell_width:g} m")
     # The shape solver checks that cavity and tube fit (it names the keys that do not).
-    from .geometry import cross_section
-
     cross_section(g)
     if scene.n_steps < 1:
         raise SceneError(f"numerics.cycles = {scene.numerics.cycles:g} gives no time step at "

@@ -1,9 +1,9 @@
 """One entry point for running a scene at the fidelity it asks for.
 
 ``numerics.fidelity`` picks the model: ``"3d"`` (the coupled OpenFOAM + solid run,
-:mod:`orchestrator.fsi`), ``"slice"`` (plane-strain sections + 1D lubrication flow,
-:mod:`orchestrator.slice`) or ``"auto"`` (the cheapest valid one, chosen by
-:func:`orchestrator.fidelity.choose_fidelity` from the Pi groups and the geometry; the
+:mod:`orchestrator.models.fsi`), ``"slice"`` (plane-strain sections + 1D lubrication flow,
+:mod:`orchestrator.models.slice`) or ``"auto"`` (the cheapest valid one, chosen by
+:func:`orchestrator.workflows.fidelity.choose_fidelity` from the Pi groups and the geometry; the
 choice and its reasons go into ``summary.json`` under ``"fidelity"``).
 """
 
@@ -12,9 +12,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .fsi import RunFailed, RunResult
-from .post import SUMMARY_FILE, write_summary
-from .scene import Scene
+from orchestrator.models.fsi import RunFailed, RunResult
+from orchestrator.outputs.summary import SUMMARY_FILE, write_summary
+from orchestrator.problem.scene import Scene
 
 __all__ = ["RunFailed", "RunResult", "run_scene"]
 
@@ -31,18 +31,18 @@ def run_scene(scene: Scene, out: str | Path, resume: bool = False, progress: boo
     """
     fidelity = {"requested": scene.numerics.fidelity, "model": scene.numerics.fidelity}
     if scene.numerics.fidelity == "auto":
-        from .fidelity import choose_fidelity
+        from orchestrator.workflows.fidelity import choose_fidelity
 
         choice = choose_fidelity(scene)
         scene = choice.apply(scene)
         fidelity = choice.as_dict()
     try:
         if scene.numerics.fidelity == "slice":
-            from .slice import run_slice
+            from orchestrator.models.slice import run_slice
 
             result = run_slice(scene, out, resume=resume, progress=progress)
         else:
-            from .fsi import run_coupled
+            from orchestrator.models.fsi import run_coupled
 
             result = run_coupled(scene, out, resume=resume, progress=progress,
                                  existing_case=existing_case)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from .scene import Scene
+from orchestrator.problem.scene import Scene
 
 #: Below this rho H W omega^2 / E the solid is treated as quasi-static.
 #: The reference's similarity study reached 3e-5 (matrix) with no visible inertia.

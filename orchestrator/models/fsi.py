@@ -17,7 +17,7 @@ so a killed run resumes from the last accepted step.
 Side-wall closure (contact is not modelled)
 -------------------------------------------
 The closure of the whole cavity side wall (every interface node on it, every z; see
-:mod:`orchestrator.solid_cell`) is watched at three places, so that the fluid is never
+:mod:`orchestrator.models.solid_cell`) is watched at three places, so that the fluid is never
 asked to move its mesh to a wall at or past ``CLOSURE_LIMIT``:
 
 1. the predictor: its order drops (quadratic, linear, previous step) until its wall is
@@ -55,15 +55,15 @@ from foam_case.runner import FoamRunner, StepResult
 from foam_case.units import FluidProperties
 from solid import Loads, SolidState
 
-from .coupling import (CouplingDivergence, CouplingOptions, InadmissibleIterate, RejectedIterate,
-                       make_accelerator, predict, solve_step)
-from .history import HISTORY_FILE, History
-from .mesh import CellMeshes, build_meshes
-from .pi_groups import pi_groups
-from .post import finish_summary
-from .scene import Scene, write_scene
-from .solid_cell import Closure, SolidCell
-from .vtk_series import VtuSeries
+from orchestrator.coupling import (CouplingDivergence, InadmissibleIterate, RejectedIterate, coupling_options,
+                                   make_accelerator, predict, solve_step)
+from orchestrator.outputs.history import HISTORY_FILE, History
+from orchestrator.problem.mesh import CellMeshes, build_meshes
+from orchestrator.problem.pi_groups import pi_groups
+from orchestrator.outputs.summary import finish_summary
+from orchestrator.problem.scene import Scene, write_scene
+from orchestrator.models.solid_cell import Closure, SolidCell
+from orchestrator.outputs.vtk_series import VtuSeries
 
 log = logging.getLogger(__name__)
 
@@ -121,13 +121,6 @@ def fluid_config(scene: Scene) -> CaseConfig:
     return CaseConfig(fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
                       dt=scene.time_step, paraview_interval=scene.numerics.vtu_interval,
                       mesh_motion="harmonic")
-
-
-def coupling_options(scene: Scene) -> CouplingOptions:
-    c = scene.coupling
-    return CouplingOptions(method=c.method, tolerance=c.tolerance,
-                           absolute_tolerance=c.absolute_tolerance,
-                           max_iterations=c.max_iterations, relaxation=c.relaxation)
 
 
 class CoupledRun:
@@ -445,7 +438,7 @@ def write_case_dir(scene: Scene, out: str | Path) -> Path:
     Contents: ``scene.toml`` (the resolved scene, every default written out), the
     OpenFOAM case in ``fluid/``, the solid and fluid meshes as VTU, and ``run.sh``.
     """
-    from .mesh import write_vtu
+    from orchestrator.problem.mesh import write_vtu
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

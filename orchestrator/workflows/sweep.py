@@ -33,7 +33,7 @@ Every point's scene is validated before anything runs; errors name the point and
 
 Fidelity
 --------
-Each point runs through :func:`orchestrator.simulate.run_scene`, so at the model its
+Each point runs through :func:`orchestrator.workflows.simulate.run_scene`, so at the model its
 ``numerics.fidelity`` names: ``"3d"`` (coupled OpenFOAM + solid), ``"slice"`` or ``"auto"``
 (the cheapest valid model, chosen per point; the choice is in its ``summary.json``). A
 sweep picks it for all its points with ``[set] "numerics.fidelity" = "auto"``, or varies
@@ -91,8 +91,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
 
-from .scene import Scene, SceneError, scene_from_dict, scene_to_dict, set_key
-from .units import to_si
+from orchestrator.problem.scene import Scene, SceneError, scene_from_dict, scene_to_dict, set_key
+from orchestrator.problem.units import to_si
 
 log = logging.getLogger(__name__)
 
@@ -371,8 +371,8 @@ def _point_lock(case: Path) -> Iterator[bool]:
 
 
 def _run_summary(scene: Scene, case: Path, resume: bool) -> dict[str, Any]:
-    from .fsi import RunFailed
-    from .simulate import run_scene
+    from orchestrator.models.fsi import RunFailed
+    from orchestrator.workflows.simulate import run_scene
 
     try:
         return run_scene(scene, case, resume=resume, progress=False).summary
@@ -389,7 +389,7 @@ def _run_summary(scene: Scene, case: Path, resume: bool) -> dict[str, Any]:
 def run_point(scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
     """Run one point in ``case_dir`` = ``OUT/points/<id>`` (in a worker); never raises.
 
-    The scene runs through :func:`orchestrator.simulate.run_scene`, so at the model its
+    The scene runs through :func:`orchestrator.workflows.simulate.run_scene`, so at the model its
     ``numerics.fidelity`` names. Sets the :data:`SINGLE_THREAD_ENV` variables to 1 where
     unset (Dask's nanny already does so before a worker starts; this also covers the
     OpenFOAM subprocesses of workers started without one).

@@ -49,13 +49,13 @@ from solid import (FacetSet, FollowerPressure, Loads, NewtonOptions, SolidModel,
                    StaticSolver, jacobian_range, node_dofs, reaction_force, strain_energy)
 from solid import enclosed_volume
 
-from .fsi import CHECKPOINT_DIR, CHECKPOINT_FILE, CLOSURE_LIMIT, RUN_COLUMNS, RunFailed, RunResult, Timers
-from .history import HISTORY_FILE, History
-from .mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
-from .pi_groups import pi_groups
-from .post import finish_summary
-from .scene import Scene, SceneError, scene_to_dict, write_scene
-from .solid_cell import materials
+from orchestrator.models.fsi import CHECKPOINT_DIR, CHECKPOINT_FILE, CLOSURE_LIMIT, RUN_COLUMNS, RunFailed, RunResult, Timers
+from orchestrator.outputs.history import HISTORY_FILE, History
+from orchestrator.problem.mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
+from orchestrator.problem.pi_groups import pi_groups
+from orchestrator.outputs.summary import finish_summary
+from orchestrator.problem.scene import Scene, SceneError, scene_to_dict, write_scene
+from orchestrator.models.solid_cell import materials
 
 log = logging.getLogger(__name__)
 # scikit-fem logs every assembly at INFO; a table build does hundreds.
@@ -481,7 +481,7 @@ class SliceRun:
     """One slice-model run in directory ``out`` (created, or resumed)."""
 
     def __init__(self, scene: Scene, out: str | Path, resume: bool = False):
-        from .fidelity import choose_fidelity
+        from orchestrator.workflows.fidelity import choose_fidelity
 
         check_slice_scene(scene)
         self.scene = scene

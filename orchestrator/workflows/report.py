@@ -46,10 +46,10 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .energy import steady_cycle
-from .history import HISTORY_FILE, read_history
-from .scene import SECTIONS, Scene, SceneError, load_scene, scene_from_dict, scene_to_dict
-from .sweep import POINTS_DIR, RESULTS_FILE, SWEEP_RECORD, read_results
+from orchestrator.outputs.energy import steady_cycle
+from orchestrator.outputs.history import HISTORY_FILE, read_history
+from orchestrator.problem.scene import SECTIONS, Scene, SceneError, load_scene, scene_from_dict, scene_to_dict
+from orchestrator.workflows.sweep import POINTS_DIR, RESULTS_FILE, SWEEP_RECORD, read_results
 
 log = logging.getLogger(__name__)
 

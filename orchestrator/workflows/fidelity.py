@@ -3,9 +3,9 @@
 Three choices, each from a dimensionless group and a threshold stated here once:
 
 * **solid**: quasi-static when the largest solid inertia group rho H W omega^2 / E is
-  below :data:`~orchestrator.pi_groups.SOLID_INERTIA_QUASI_STATIC`, else dynamic;
+  below :data:`~orchestrator.problem.pi_groups.SOLID_INERTIA_QUASI_STATIC`, else dynamic;
 * **fluid**: Stokes (creeping) when the Reynolds number rho_f |A| omega H / mu is below
-  :data:`~orchestrator.pi_groups.REYNOLDS_STOKES`, else Navier-Stokes;
+  :data:`~orchestrator.problem.pi_groups.REYNOLDS_STOKES`, else Navier-Stokes;
 * **model**: the slice model (plane-strain sections + 1D lubrication) when the solid is
   quasi-static, the fluid is Stokes and the cell is slender, H / L_T <= :data:`SLENDER`
   (the sections are in plane strain except within about a cell height of the exit);
@@ -18,8 +18,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from .pi_groups import REYNOLDS_STOKES, SOLID_INERTIA_QUASI_STATIC, pi_groups
-from .scene import Scene
+from orchestrator.problem.pi_groups import REYNOLDS_STOKES, SOLID_INERTIA_QUASI_STATIC, pi_groups
+from orchestrator.problem.scene import Scene
 
 #: Largest H / L_T for the slice model. Measured (bench/tradeoff.py): at the default
 #: H / L_T = 0.2 the slice Sigma is 1.7-1.9 % above the 3D run's on the same mesh level at

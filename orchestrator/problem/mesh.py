@@ -29,8 +29,8 @@ from typing import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from .geometry import CrossSection, cross_section
-from .scene import GeometryConfig
+from orchestrator.problem.geometry import CrossSection, cross_section
+from orchestrator.problem.geometry import GeometryConfig
 
 log = logging.getLogger(__name__)
 
@@ -395,7 +395,7 @@ def build_meshes(cfg: GeometryConfig, level: str = "coarse",
     Raises
     ------
     SceneError
-        Infeasible geometry (from :func:`~orchestrator.geometry.cross_section`).
+        Infeasible geometry (from :func:`~orchestrator.problem.geometry.cross_section`).
     """
     if level not in LEVELS:
         raise ValueError(f"mesh level {level!r} is not one of {', '.join(LEVELS)}")

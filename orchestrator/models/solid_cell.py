@@ -32,8 +32,8 @@ from solid import (DynamicOptions, DynamicSolver, FacetSet, Loads, NeoHookean, N
                    SaintVenantKirchhoff, SolidModel, SolidState, StaticSolver, SolveInfo,
                    enclosed_volume, jacobian_range, node_dofs, reaction_force, strain_energy)
 
-from .mesh import MATRIX, TUBE, CellMeshes
-from .scene import Scene
+from orchestrator.problem.mesh import MATRIX, TUBE, CellMeshes
+from orchestrator.problem.scene import Scene
 
 #: (facet set, displacement component) pairs held at zero.
 ZERO_DISPLACEMENT = (("bottom", 1), ("symmetry_x", 0), ("outer", 0), ("symmetry_z", 2), ("exit", 2))
@@ -196,7 +196,7 @@ class SolidCell:
         return enclosed_volume(self.model, state, self.interface, axis=0)
 
     def observe(self, state: SolidState, loads: Loads | None = None) -> dict[str, float]:
-        """History fields of a converged state (SI; see orchestrator.history.COLUMNS)."""
+        """History fields of a converged state (SI; see orchestrator.outputs.history.COLUMNS)."""
         g = self.scene.geometry
         v = self.scene.top_displacement(state.t)
         mass = getattr(self.solver, "mass", None)

@@ -1,0 +1,19 @@
+"""Partitioned coupling: Picard iterations, accelerators, predictors, interface mapping.
+
+Each time step solves the interface fixed point ``x = H(x)`` (:func:`solve_step`) from a
+predicted first iterate (:func:`predict`) with an accelerator built by name
+(:func:`make_accelerator`, registry :data:`ACCELERATORS`).
+"""
+
+from .accelerators import ACCELERATORS, IQNILS, Accelerator, Aitken, ConstantRelaxation, make_accelerator
+from .options import CouplingOptions, coupling_options
+from .picard import (MAX_ADMISSIBLE_HALVINGS, MAX_BACKTRACKS, CouplingDivergence, InadmissibleIterate,
+                     PicardResult, RejectedIterate, solve_step)
+from .predictors import predict
+
+__all__ = [
+    "ACCELERATORS", "IQNILS", "Accelerator", "Aitken", "ConstantRelaxation", "make_accelerator",
+    "CouplingOptions", "coupling_options",
+    "MAX_ADMISSIBLE_HALVINGS", "MAX_BACKTRACKS", "CouplingDivergence", "InadmissibleIterate",
+    "PicardResult", "RejectedIterate", "solve_step", "predict",
+]
