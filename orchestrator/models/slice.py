@@ -49,6 +49,7 @@ from solid import (FacetSet, FollowerPressure, Loads, NewtonOptions, SolidModel,
                    StaticSolver, jacobian_range, node_dofs, reaction_force, strain_energy)
 from solid import enclosed_volume
 
+from orchestrator.coupling.participants import SolidFailed
 from orchestrator.models.fsi import CHECKPOINT_DIR, CHECKPOINT_FILE, CLOSURE_LIMIT, RUN_COLUMNS, RunFailed, RunResult, Timers
 from orchestrator.outputs.history import HISTORY_FILE, History
 from orchestrator.problem.mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
@@ -165,7 +166,7 @@ class CrossSectionModel:
 
         Raises
         ------
-        RuntimeError
+        SolidFailed
             The solid's Newton did not converge (the message says how far it got).
         """
         values = np.where(self._top_mask, v, 0.0) + np.where(self._back_mask, eps * self.length, 0.0)
@@ -173,7 +174,7 @@ class CrossSectionModel:
         state, info = self.solver.solve(start, values, loads,
                                         start_loads=self._loads(start_p if start_p is not None else 0.0))
         if not info.converged:
-            raise RuntimeError(f"section solve at v = {v:.4g} m, p = {p:.4g} Pa: {info.message}")
+            raise SolidFailed(f"section solve at v = {v:.4g} m, p = {p:.4g} Pa: {info.message}")
         return SectionState(state, self.observe(state, p))
 
     def _loads(self, p: float) -> Loads:
@@ -250,7 +251,7 @@ class SectionTable:
         for i, vi in enumerate(v):
             try:
                 base = section.solve(base, vi, 0.0).state
-            except RuntimeError as exc:  # e.g. the side walls touch: so do all larger |v|
+            except SolidFailed as exc:  # e.g. the side walls touch: so do all larger |v|
                 log.info("section table: %s", exc)
                 failed[i:] = True
                 break
@@ -260,7 +261,7 @@ class SectionTable:
                     try:
                         sec = section.solve(state, vi, p[j], p_prev)
                         stretched = section.solve(sec.state, vi, p[j], p[j], eps=AXIAL_STEP)
-                    except RuntimeError as exc:
+                    except SolidFailed as exc:
                         log.info("section table: %s", exc)
                         failed[i, list(order)[list(order).index(j):]] = True
                         break

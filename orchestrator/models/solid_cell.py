@@ -32,6 +32,7 @@ from solid import (DynamicOptions, DynamicSolver, FacetSet, Loads, NeoHookean, N
                    SaintVenantKirchhoff, SolidModel, SolidState, StaticSolver, SolveInfo,
                    enclosed_volume, jacobian_range, node_dofs, reaction_force, strain_energy)
 
+from orchestrator.coupling.participants import SolidFailed
 from orchestrator.problem.mesh import MATRIX, TUBE, CellMeshes
 from orchestrator.problem.scene import Scene
 
@@ -160,7 +161,7 @@ class SolidCell:
 
         Raises
         ------
-        RuntimeError
+        SolidFailed
             If Newton does not converge (the message says where and how far it got).
         """
         values = self.fixed_values(t)
@@ -170,7 +171,7 @@ class SolidCell:
         else:
             new, info = self.solver.solve(state, values, loads, start_loads=start_loads, t=t)
         if not info.converged:
-            raise RuntimeError(f"solid Newton failed at t = {t:.6g} s: {info.message}")
+            raise SolidFailed(f"solid Newton failed at t = {t:.6g} s: {info.message}")
         return new, info
 
     # ------------------------------------------------------------------ observables

@@ -1,0 +1,99 @@
+"""The two participants of a coupled run, as the Picard loop sees them.
+
+A time step t_n -> t_n+1 evaluates the interface operator ``x -> x~`` several times
+(:func:`orchestrator.coupling.solve_step`); each evaluation is one fluid step and one
+solid step *from the same accepted state* t_n. So each participant can
+
+* ``step``: compute t_n+1 from its accepted state under the partner's interface data,
+  as often as asked (nothing is committed);
+* ``accept``: make the last ``step`` its new accepted state;
+* ``restart_token`` / ``restore``: name its accepted state for a checkpoint (plain JSON
+  and arrays) and come back to it after a kill.
+
+Interface data travel in the solid's interface node order (``(n, 3)`` arrays, SI):
+the solid gives wall displacements (m), the fluid gives nodal forces on those nodes (N).
+Any adapter behind these shapes serves: OpenFOAM (:mod:`orchestrator.models.foam_fluid`),
+a fake fluid for tests, the finite-strain solid cell.
+
+Failures
+--------
+A participant that cannot do a step raises a :class:`ParticipantError`
+(:class:`FluidFailed` or :class:`SolidFailed`), with what happened and where its logs are.
+The run driver maps them to the statuses ``fluid_failed`` and ``solid_failed``; within a
+step's coupling iterations the same error on a later iterate is an overshoot and is
+backed off (:class:`~orchestrator.coupling.picard.RejectedIterate`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+
+class ParticipantError(RuntimeError):
+    """A participant could not compute a step.
+
+    Parameters
+    ----------
+    message : what happened, with where (time, step) when known.
+    log_path : the log of the failed solve, if it has one.
+    """
+
+    def __init__(self, message: str, log_path: Path | None = None):
+        super().__init__(message)
+        self.log_path = log_path
+
+
+class FluidFailed(ParticipantError):
+    """The fluid step failed (solver crash, inverted cells, no convergence, missing output)."""
+
+
+class SolidFailed(ParticipantError):
+    """The solid step failed (Newton did not converge, even with load-increment cuts)."""
+
+
+@dataclass(frozen=True, eq=False)
+class FluidLoads:
+    """What one fluid step gives the solid and the outputs, SI units.
+
+    Attributes
+    ----------
+    forces : (n, 3)
+        Nodal forces of the fluid on the solid's interface nodes (N), in the solid's
+        interface node order.
+    centre_pressure : float
+        Fluid pressure at the tube centre z = 0 (Pa).
+    exit_velocity : float
+        Axial fluid velocity at the exit, farthest from the walls (m/s).
+    exit_flow_rate : float
+        Volumetric flow out of the modelled quarter's exit (m^3/s).
+    """
+
+    forces: np.ndarray
+    centre_pressure: float
+    exit_velocity: float
+    exit_flow_rate: float
+
+
+class FluidParticipant(Protocol):
+    """A fluid solver behind the coupling loop."""
+
+    def step(self, t_n: float, dt: float, wall_displacement: np.ndarray) -> FluidLoads:
+        """One step from the accepted state at ``t_n`` with the wall at ``wall_displacement``
+        ((n, 3), m, from the reference configuration) at ``t_n + dt``; repeatable."""
+        ...
+
+    def accept(self) -> None:
+        """The last ``step`` becomes the accepted state."""
+        ...
+
+    def restart_token(self) -> dict[str, Any]:
+        """JSON-serialisable name of the accepted state (for a checkpoint)."""
+        ...
+
+    def restore(self, token: dict[str, Any], step: int) -> None:
+        """Go back to the accepted state ``token`` (from :meth:`restart_token`) at ``step``."""
+        ...
