@@ -10,7 +10,7 @@ rad/s, mu = 4.5 Pa s, matrix nu = 0.4995) and push one thing at a time:
 - 8, 12 and 144 steps per cycle;
 - Reynolds number ~ 1 (omega = 200 pi rad/s, mu = 0.03 Pa s: Re = rho |A| omega H / mu = 1.0).
 
-Each case is a real run (``CoupledRun(...).run()``, no VTU output) in its own process with
+Each case is a real run (``openfoam_run(...).run()``, no VTU output) in its own process with
 a wall-clock budget, on ``--level`` (draft by default) for ``--cycles`` cycles (default 1.25,
 so that Sigma has a full cycle) at ``--steps-per-cycle`` unless the case sets its own. A
 failing run is a result: its status and the first line of its reason are kept.
@@ -66,7 +66,8 @@ def measure(name: str, level: str, cycles: float, steps_per_cycle: int, out: Pat
     """Run one case in ``out``; the row of the table."""
     import numpy as np
 
-    from orchestrator.models.fsi import CoupledRun, RunFailed
+    from orchestrator.models.driver import RunFailed
+    from orchestrator.models.fsi import openfoam_run
     from orchestrator.outputs.history import read_history
     from orchestrator.problem.pi_groups import pi_groups
     from orchestrator.problem.scene import load_scene
@@ -78,7 +79,7 @@ def measure(name: str, level: str, cycles: float, steps_per_cycle: int, out: Pat
     t0 = time.perf_counter()
     status, reason = "finished", ""
     try:
-        summary = CoupledRun(scene, out).run(progress=False).summary
+        summary = openfoam_run(scene, out).run(progress=False).summary
     except RunFailed as exc:
         reason = str(exc).splitlines()[0]
         summary = json.loads((out / "summary.json").read_text())

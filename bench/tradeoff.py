@@ -129,7 +129,8 @@ def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool) -> dict:
     if status != "timeout":
         status = summary.get("status", status)
     wall = float(sum(w for w in h["wall_time_s"] if math.isfinite(w)))
-    wall += float(summary.get("time_split_s", {}).get("sections", 0.0) or 0.0)
+    if summary.get("model") == "slice":  # the section table is built before the first row
+        wall += float(summary.get("slice", {}).get("table_build_time_s", 0.0) or 0.0)
     return row | {"status": status, "sigma": float(summary.get("efficiency", math.nan)),
                   "p_center_max": float(summary.get("max_p_center", math.nan)), "wall_s": wall}
 

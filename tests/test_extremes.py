@@ -16,7 +16,8 @@ import pytest
 
 from orchestrator.coupling import (CouplingOptions, InadmissibleIterate, make_accelerator,
                                    solve_step)
-from orchestrator.models.fsi import CLOSURE_LIMIT, CoupledRun, RunFailed
+from orchestrator.models.driver import CLOSURE_LIMIT, RunFailed
+from orchestrator.models.fsi import openfoam_run
 from orchestrator.outputs.history import HISTORY_FILE, read_history
 from orchestrator.problem.mesh import LEVELS, build_meshes, corner_jacobians
 from orchestrator.outputs.summary import cycle_figures
@@ -202,7 +203,7 @@ def draft_runner(tmp_path_factory):
     from foam_case.case import write_case
     from foam_case.mesh import HexMesh
     from foam_case.runner import FoamRunner
-    from orchestrator.models.fsi import fluid_config
+    from orchestrator.models.foam_fluid import fluid_config
 
     s = scene()
     m = build_meshes(s.geometry, "draft")
@@ -292,17 +293,15 @@ def test_closing_cavity_stops_as_closed_before_the_fluid_mesh_sees_the_limit(tmp
     (checked on every fluid run), no fluid mesh inverted, the finished steps and
     summary.json stay."""
     s = scene("loading.amplitude_ratio=-0.02", "numerics.cycles=0.5")
-    run = CoupledRun(s, tmp_path)
+    run = openfoam_run(s, tmp_path)
     sent = []
-    fluid_step = run.runner.step
+    fluid_step = run.fluid.step
 
     def watched(t_n, dt, wall):
-        x = np.zeros((len(run.iface), 3))
-        x[run.wall_to_iface] = wall
-        sent.append(run.cell.side_wall_closure(x).value)
+        sent.append(run.solid.side_wall_closure(wall).value)
         return fluid_step(t_n, dt, wall)
 
-    run.runner.step = watched
+    run.fluid.step = watched
     with pytest.raises(RunFailed) as err:
         run.run(progress=False)
     msg = str(err.value)
@@ -327,7 +326,7 @@ def test_few_steps_per_cycle_run_through_the_unloading(tmp_path, steps):
     symmetry plane (closure 124 %) and the fluid mesh folded.) Finished, balances hold,
     0 < Sigma < 1 and the loop-area energy balance is within 3 % of the energy input."""
     s = scene(f"numerics.steps_per_cycle={steps}", "numerics.cycles=1.0")
-    CoupledRun(s, tmp_path).run(progress=False)
+    openfoam_run(s, tmp_path).run(progress=False)
     h = _finished_with_balances(tmp_path, s)
     fig = cycle_figures(s, h)
     assert 0.0 < fig["efficiency"] < 1.0
@@ -343,7 +342,7 @@ def test_reynolds_number_one(tmp_path):
     from orchestrator.problem.pi_groups import pi_groups
 
     assert pi_groups(s).reynolds == pytest.approx(1.0, rel=0.03)
-    CoupledRun(s, tmp_path).run(progress=False)
+    openfoam_run(s, tmp_path).run(progress=False)
     _finished_with_balances(tmp_path, s)
 
 
@@ -351,7 +350,7 @@ def test_nearly_incompressible_matrix(tmp_path):
     """Matrix nu = 0.4999 (bulk/shear modulus 5000): a quarter cycle finishes with the
     balances; the matrix elements keep their volume within 0.1 %."""
     s = scene("matrix.nu=0.4999")
-    CoupledRun(s, tmp_path).run(progress=False)
+    openfoam_run(s, tmp_path).run(progress=False)
     h = _finished_with_balances(tmp_path, s)
     assert np.nanmin(h["j_min_matrix"]) > 0.999 and np.nanmax(h["j_max_matrix"]) < 1.001
 
@@ -361,7 +360,7 @@ def test_smallest_omega_mu(tmp_path):
     reference): a quarter cycle finishes with the balances. (The large end, 1000 pi Pa,
     closes the cavity: the slow test below.)"""
     s = scene("fluid.mu=0.005")
-    CoupledRun(s, tmp_path).run(progress=False)
+    openfoam_run(s, tmp_path).run(progress=False)
     _finished_with_balances(tmp_path, s)
 
 
@@ -378,7 +377,7 @@ def test_sigma_over_four_decades_of_omega_mu(tmp_path):
     sigma = []
     for mu in (0.005, 0.05, 0.5, 5.0):
         s = scene(f"fluid.mu={mu}", "numerics.cycles=1.25")
-        CoupledRun(s, tmp_path / str(mu)).run(progress=False)
+        openfoam_run(s, tmp_path / str(mu)).run(progress=False)
         fig = cycle_figures(s, _finished_with_balances(tmp_path / str(mu), s))
         assert 0.0 <= fig["efficiency"] <= 1.0
         assert abs(fig["energy_balance_error"]) < 0.03
@@ -397,7 +396,7 @@ def test_at_omega_mu_1000pi_the_exit_closes_in_the_loading_half(tmp_path, amplit
     fluid failure, and no wall at the limit handed to the fluid."""
     s = scene(f"loading.amplitude_ratio={amplitude}", MU_OMEGA_MU_1000PI, "numerics.cycles=0.5")
     with pytest.raises(RunFailed, match="cavity side walls at the exit") as err:
-        CoupledRun(s, tmp_path).run(progress=False)
+        openfoam_run(s, tmp_path).run(progress=False)
     assert "contact is not modelled" in str(err.value)
     out = summary(tmp_path)
     assert out["status"] == "closed" and out["closure_max"] < CLOSURE_LIMIT
@@ -413,7 +412,7 @@ def test_many_steps_per_cycle(tmp_path):
     sigma = {}
     for steps in (144, 24, 12):
         s = scene(f"numerics.steps_per_cycle={steps}", "numerics.cycles=1.25")
-        CoupledRun(s, tmp_path / str(steps)).run(progress=False)
+        openfoam_run(s, tmp_path / str(steps)).run(progress=False)
         fig = cycle_figures(s, _finished_with_balances(tmp_path / str(steps), s))
         assert abs(fig["energy_balance_error"]) < 0.03
         sigma[steps] = fig["efficiency"]

@@ -13,7 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from orchestrator.models.fsi import CoupledRun, RunFailed
+from orchestrator.models.driver import RunFailed
+from orchestrator.models.fsi import openfoam_run
 from orchestrator.outputs.history import HISTORY_FILE, read_history
 from orchestrator.problem.scene import load_scene
 
@@ -34,7 +35,7 @@ def read(out):
 @pytest.fixture(scope="module")
 def reference_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("fsi")
-    CoupledRun(scene(), out).run(progress=False)
+    openfoam_run(scene(), out).run(progress=False)
     return out
 
 
@@ -101,7 +102,7 @@ def test_divergence_stops_with_history_and_keeps_finished_steps(tmp_path):
     logs are; the finished rows and summary.json remain."""
     s = scene("coupling.method=constant", "coupling.relaxation=1.0", "coupling.max_iterations=3")
     with pytest.raises(RunFailed) as err:
-        CoupledRun(s, tmp_path).run(progress=False)
+        openfoam_run(s, tmp_path).run(progress=False)
     msg = str(err.value)
     assert "coupling failed in step 1" in msg and "relative residuals per iteration" in msg
     assert "logs:" in msg
@@ -121,7 +122,7 @@ def test_vanishing_viscosity_gives_the_dry_cell(tmp_path):
     extra = ["loading.omega=6.283185307179586", "fluid.mu=1e-4", "numerics.steps_per_cycle=16",
              "numerics.cycles=1.5"]
     s = scene(*extra)
-    CoupledRun(s, tmp_path / "wet").run(progress=False)
+    openfoam_run(s, tmp_path / "wet").run(progress=False)
     run_dry_cell(s, tmp_path / "dry", progress=False)
     wet, dry = read(tmp_path / "wet"), read(tmp_path / "dry")
     peak = np.abs(dry["stress_avg"]).max()
@@ -140,7 +141,7 @@ def test_aitken_and_iqn_ils_agree_within_the_coupling_tolerance(reference_run, t
     """Both converge to |r| <= 1e-4 |x|: stress, centre pressure, cavity volume and fluid
     work agree to 1e-4 of their peaks (measured: 2e-5, 5e-5, 4e-7, 7e-6); Aitken needs
     more iterations."""
-    CoupledRun(scene("coupling.method=aitken"), tmp_path).run(progress=False)
+    openfoam_run(scene("coupling.method=aitken"), tmp_path).run(progress=False)
     _agree(tmp_path, reference_run, 1e-4)
     assert read(tmp_path)["coupling_iterations"][1:].mean() > read(reference_run)["coupling_iterations"][1:].mean()
 
@@ -148,7 +149,7 @@ def test_aitken_and_iqn_ils_agree_within_the_coupling_tolerance(reference_run, t
 def test_constant_relaxation_agrees_too(reference_run, tmp_path):
     """Constant relaxation 0.5 (11-16 iterations per step here, measured) converges to the
     same result within 1e-4."""
-    CoupledRun(scene("coupling.method=constant", "coupling.relaxation=0.5",
+    openfoam_run(scene("coupling.method=constant", "coupling.relaxation=0.5",
                      "coupling.max_iterations=100"), tmp_path).run(progress=False)
     _agree(tmp_path, reference_run, 1e-4)
 
@@ -160,7 +161,7 @@ def test_energy_balance_over_the_steady_cycle(tmp_path):
     from orchestrator.outputs.summary import cycle_figures
 
     s = scene("numerics.cycles=1.5")
-    CoupledRun(s, tmp_path).run(progress=False)
+    openfoam_run(s, tmp_path).run(progress=False)
     fig = cycle_figures(s, read(tmp_path))
     assert abs(fig["energy_balance_error"]) < 0.03
     assert 0.0 < fig["efficiency"] < 1.0
@@ -177,11 +178,11 @@ def test_stiff_tube_reduces_to_lubrication_squeeze_flow(tmp_path):
     from foam_case.analytic import squeeze_centre_pressure
 
     s = scene("tube.E=2e12", "loading.amplitude_ratio=-1e-4")
-    run = CoupledRun(s, tmp_path)
+    run = openfoam_run(s, tmp_path)
     run.run(progress=False)
     h = read(tmp_path)
-    sec, length = run.meshes.section, s.geometry.tube_half_length
-    centres = run.runner.case.mesh.cell_centres()
+    sec, length = run.solid.cell.meshes.section, s.geometry.tube_half_length
+    centres = run.fluid.runner.case.mesh.cell_centres()
     z_probe = centres[np.argmin(np.linalg.norm(centres, axis=1)), 2]  # where p_center is read
     q = h["exit_flow_rate"][1:] / length
     theory = np.array([squeeze_centre_pressure(sec.half_gap, sec.cavity_half_height, s.fluid.mu,

@@ -19,7 +19,7 @@ from orchestrator.problem.mesh import build_section_meshes
 from orchestrator.problem.scene import SceneError, load_scene
 from orchestrator.models.slice import (FIELDS, CrossSectionModel, SectionTable, SliceRun, Stations,
                                 flow_step, run_slice)
-from orchestrator.models.fsi import RUN_COLUMNS, RunFailed
+from orchestrator.models.driver import RUN_COLUMNS, RunFailed
 
 SLICE = ["numerics.fidelity=slice"]
 
@@ -151,7 +151,7 @@ def test_killed_slice_run_resumes_to_the_same_history(draft_run, tmp_path, monke
     """Interrupted after 10 steps, a resumed run ends with the uninterrupted run's history."""
     s, out, _ = draft_run
     calls = {"n": 0}
-    advance = SliceRun._advance
+    advance = SliceRun.advance
 
     def dying(self):
         calls["n"] += 1
@@ -159,10 +159,10 @@ def test_killed_slice_run_resumes_to_the_same_history(draft_run, tmp_path, monke
             raise KeyboardInterrupt
         return advance(self)
 
-    monkeypatch.setattr(SliceRun, "_advance", dying)
+    monkeypatch.setattr(SliceRun, "advance", dying)
     with pytest.raises(KeyboardInterrupt):
         run_slice(s, tmp_path, progress=False)
-    monkeypatch.setattr(SliceRun, "_advance", advance)
+    monkeypatch.setattr(SliceRun, "advance", advance)
     assert len(read_history(tmp_path / HISTORY_FILE)["step"]) == 11
     run_slice(s, tmp_path, resume=True, progress=False)
     a, b = read_history(out / HISTORY_FILE), read_history(tmp_path / HISTORY_FILE)

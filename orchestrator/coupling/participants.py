@@ -97,3 +97,57 @@ class FluidParticipant(Protocol):
     def restore(self, token: dict[str, Any], step: int) -> None:
         """Go back to the accepted state ``token`` (from :meth:`restart_token`) at ``step``."""
         ...
+
+
+@dataclass(frozen=True, eq=False)
+class SolidStep:
+    """What one solid step gives the fluid.
+
+    Attributes
+    ----------
+    displacement : (n, 3)
+        Displacement of the interface nodes (m), in the solid's interface node order.
+    iterations : int
+        Newton iterations it took (for the history).
+    """
+
+    displacement: np.ndarray
+    iterations: int
+
+
+class SolidParticipant(Protocol):
+    """A solid solver behind the coupling loop, with the observables a cell run records."""
+
+    def step(self, t_next: float, interface_forces: np.ndarray) -> SolidStep:
+        """Solve t_next from the accepted state under ``interface_forces`` ((n, 3), N, from
+        the fluid); repeatable."""
+        ...
+
+    def accept(self) -> None:
+        """The last ``step`` becomes the accepted state."""
+        ...
+
+    def interface_displacement(self) -> np.ndarray:
+        """(n, 3) displacement of the interface nodes in the accepted state (m)."""
+        ...
+
+    def interface_forces(self) -> np.ndarray:
+        """(n, 3) interface forces the accepted state was solved under (N)."""
+        ...
+
+    def side_wall_closure(self, interface_displacement: np.ndarray) -> Any:
+        """The worst cavity side-wall closure of an interface displacement
+        (:class:`orchestrator.models.solid_cell.Closure`)."""
+        ...
+
+    def observe(self) -> dict[str, float]:
+        """History fields of the accepted state (see orchestrator.outputs.history.COLUMNS)."""
+        ...
+
+    def restart_token(self) -> dict[str, np.ndarray]:
+        """The accepted state as arrays (for a checkpoint)."""
+        ...
+
+    def restore(self, token: dict[str, np.ndarray]) -> None:
+        """Go back to an accepted state from :meth:`restart_token`."""
+        ...

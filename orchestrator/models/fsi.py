@@ -1,18 +1,24 @@
-"""The coupled FSI run: time loop, Picard iterations, checkpoints, outputs.
+"""The 3D coupled FSI run: Picard iterations of a fluid and a solid participant per step.
 
 Per time step t_n -> t_n+1 the interface fixed point ``x = H(x)`` is iterated, with ``x``
 the displacement of the solid's interface nodes (m):
 
-1. the fluid runs one step from t_n with its wall at ``x`` (OpenFOAM reads the wall
-   motion from ``fluid/<t_n>/pointDisplacement``);
-2. the wall pressure and shear stress it writes (``fluid/postProcessing/...`` raw files)
-   become nodal forces on the solid's interface nodes (N, on the deformed wall);
+1. the fluid participant runs one step from t_n with its wall at ``x`` (OpenFOAM,
+   :mod:`orchestrator.models.foam_fluid`: the moved mesh goes to
+   ``fluid/<t_n>/polyMesh/points0``);
+2. it returns nodal forces on the solid's interface nodes (N, on the deformed wall: for
+   OpenFOAM, the wall pressure and shear stress of its ``postProcessing`` raw files);
 3. the solid solves t_n+1 under those forces and the prescribed top displacement;
 4. its interface displacement is ``H(x)``; the accelerator proposes the next ``x``.
 
-After convergence the step is accepted: the fluid's t_n+1 becomes its restart time, the
-solid state, the quasi-Newton history and the history row go to disk (``checkpoint/``),
-so a killed run resumes from the last accepted step.
+After convergence the step is accepted: the history row and the checkpoint (both
+participants' restart tokens, the predictor's history, the quasi-Newton columns) go to
+disk first, then both participants accept, so a killed run resumes from the last
+accepted step. The participants are behind interfaces
+(:mod:`orchestrator.coupling.participants`): :func:`openfoam_run` builds the run with
+OpenFOAM, tests build it with a lumped squeeze-film fluid
+(:mod:`orchestrator.models.squeeze_film`). The step loop, the statuses and the summary
+are the run driver's (:mod:`orchestrator.models.driver`).
 
 Side-wall closure (contact is not modelled)
 -------------------------------------------
@@ -38,198 +44,100 @@ close unevenly (at the exit, at large omega*mu).
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
-from foam_case.case import CaseConfig, write_case
-from foam_case.errors import FoamError
-from foam_case.mesh import HexMesh
-from foam_case.runner import FoamRunner, StepResult
-from foam_case.units import FluidProperties
-from solid import Loads, SolidState
-
-from orchestrator.coupling import (CouplingDivergence, InadmissibleIterate, RejectedIterate, coupling_options,
+from orchestrator.coupling import (Accelerator, InadmissibleIterate, RejectedIterate, coupling_options,
                                    make_accelerator, predict, solve_step)
+from orchestrator.coupling.participants import FluidLoads, FluidParticipant, ParticipantError, SolidParticipant
+from orchestrator.models.driver import (CLOSURE_LIMIT, RUN_COLUMNS, CavityClosed, RunFailed, RunResult, Timers,
+                                        prepare_run_dir, run_steps, track_closure)
+from orchestrator.models.foam_fluid import FoamFluid, case_is_current, fluid_config, fluid_hexmesh
+from orchestrator.models.solid_cell import CellSolid, Closure, SolidCell
+from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint
 from orchestrator.outputs.history import HISTORY_FILE, History
-from orchestrator.problem.mesh import CellMeshes, build_meshes
-from orchestrator.problem.pi_groups import pi_groups
-from orchestrator.outputs.summary import finish_summary
-from orchestrator.problem.scene import Scene, write_scene
-from orchestrator.models.solid_cell import Closure, SolidCell
+from orchestrator.outputs.layout import FLUID_DIR, SCENE_FILE, SOLID_SERIES, checkpoint_path
 from orchestrator.outputs.vtk_series import VtuSeries
+from orchestrator.problem.mesh import build_meshes
+from orchestrator.problem.scene import Scene, write_scene
 
 log = logging.getLogger(__name__)
 
-RUN_COLUMNS = ("step", "t", "omega_t", "top_displacement", "strain", "stress_avg", "p_center",
-               "v_exit", "exit_flow_rate", "cavity_volume", "fluid_work", "closure_mid", "closure_exit",
-               "strain_energy", "j_min_matrix", "j_max_matrix", "newton_iterations",
-               "coupling_iterations", "coupling_residual", "wall_time_s")
-FLUID_DIR = "fluid"
-CHECKPOINT_DIR = "checkpoint"
-CHECKPOINT_FILE = "state.npz"
-#: Side-wall closure (fraction of the half gap) at which the run stops: contact is not modelled.
-CLOSURE_LIMIT = 0.95
-
-
-class RunFailed(RuntimeError):
-    """A coupled run stopped; the message says what happened, when, and where the logs are."""
-
-
-class CavityClosed(RunFailed):
-    """The cavity side walls reached ``CLOSURE_LIMIT`` (status ``closed``).
-
-    Attributes
-    ----------
-    details : dict
-        ``closure`` (1), ``step``, ``omega_t`` (rad), ``x``, ``y``, ``z`` (initial position of
-        the worst side-wall node, m) and ``stage`` (``predictor``, ``coupling`` or
-        ``converged``): where the limit was met. Goes to ``summary.json`` as ``closed_at``.
-    """
-
-    def __init__(self, message: str, details: dict):
-        super().__init__(message)
-        self.details = details
-
-
-@dataclass
-class Timers:
-    fluid: float = 0.0
-    solid: float = 0.0
-    total: float = 0.0
-
-    def other(self) -> float:
-        return self.total - self.fluid - self.solid
-
-
-@dataclass
-class RunResult:
-    out: Path
-    summary: dict
-    history_path: Path
-    timers: Timers = field(default_factory=Timers)
-
-
-def fluid_config(scene: Scene) -> CaseConfig:
-    """The OpenFOAM case settings a scene implies (fluid fields kept every vtu_interval steps)."""
-    return CaseConfig(fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
-                      dt=scene.time_step, paraview_interval=scene.numerics.vtu_interval,
-                      mesh_motion="harmonic")
+#: Accepted interface displacements kept for the predictor (quadratic needs three).
+PREDICTOR_HISTORY = 3
 
 
 class CoupledRun:
-    """One coupled run in directory ``out`` (created, or resumed).
+    """One coupled run of a fluid and a solid participant in directory ``out`` (created, or
+    resumed from its checkpoint).
 
-    ``existing_case``: ``out`` was made by :func:`write_case_dir`; its fluid case is used
-    as written (so edits to ``fluid/system/*`` count) unless ``scene.toml`` is newer.
+    Parameters
+    ----------
+    scene : Scene
+    out : run directory
+    fluid, solid : the participants (:mod:`orchestrator.coupling.participants`)
+    accelerator : optional; default: the one the scene's ``coupling.method`` names
+    resume : continue from the checkpoint in ``out`` if there is one
+    vtu : write the solid's VTU series every ``numerics.vtu_interval`` steps
     """
 
-    def __init__(self, scene: Scene, out: str | Path, resume: bool = False,
-                 existing_case: bool = False):
-        self.scene = scene
-        self.out = Path(out)
-        self.out.mkdir(parents=True, exist_ok=True)
-        self.meshes: CellMeshes = build_meshes(scene.geometry, scene.numerics.mesh)
-        self.cell = SolidCell(scene, self.meshes)
+    model = "3d"
+
+    def __init__(self, scene: Scene, out: str | Path, fluid: FluidParticipant, solid: SolidParticipant,
+                 accelerator: Accelerator | None = None, resume: bool = False, vtu: bool = True):
+        self.scene, self.out = scene, Path(out)
+        self.fluid, self.solid = fluid, solid
         self.options = coupling_options(scene)
-        self.accelerator = make_accelerator(self.options)
+        self.accelerator = accelerator if accelerator is not None else make_accelerator(self.options)
         self.timers = Timers()
-        m = self.meshes
-        self.iface = m.solid_interface_nodes
-        config = fluid_config(scene)
-        hexmesh = HexMesh(m.fluid.points, m.fluid.cells, m.fluid.patches)
-        ckpt = self.out / CHECKPOINT_DIR
-        resuming = resume and (ckpt / CHECKPOINT_FILE).exists()
-        if resuming or (existing_case and self._fluid_case_current()):
-            self.runner = FoamRunner.attach(self.out / FLUID_DIR, hexmesh, config)
-        else:
-            if existing_case:
-                log.warning("scene.toml is newer than the fluid case: rewriting %s",
-                            self.out / FLUID_DIR)
-            write_scene(scene, self.out / "scene.toml")
-            case = write_case(self.out / FLUID_DIR, hexmesh, config, overwrite=True)
-            self.runner = FoamRunner(case)
-        # Fluid wall points (runner order) -> position in the solid's interface node list.
-        pos = {int(f): i for i, f in enumerate(m.fluid_wall_nodes)}
-        self.wall_to_iface = np.array([pos[int(p)] for p in self.runner.wall_point_ids])
+        self.logs = getattr(fluid, "logs", None)
+        resuming = prepare_run_dir(scene, self.out, resume)
         self.history = History(self.out / HISTORY_FILE, RUN_COLUMNS, resume=resuming)
-        self.series = VtuSeries(self.out, "solid", m.solid.points, m.solid.hexes,
-                                {"region": m.solid.region})
+        mesh = getattr(solid, "mesh", None)
+        self.series = (VtuSeries(self.out, SOLID_SERIES, mesh.points, mesh.hexes, {"region": mesh.region})
+                       if vtu and mesh is not None and scene.numerics.vtu_interval else None)
         if resuming:
             self._load_checkpoint()
         else:
             self.step = 0
-            self.state = self.cell.initial_state()
-            self.loads = Loads()
-            self.previous = [np.zeros((len(self.iface), 3))]
+            self.previous = [solid.interface_displacement()]
             self.fluid_work = 0.0
             self.closure_max: dict = {}
-            self._record(self.state, self.loads, None, 0, [0.0], 0, 0.0)
-            self._save_checkpoint(self.runner.time_name)
-
-    def _fluid_case_current(self) -> bool:
-        written = self.out / FLUID_DIR / "constant" / "transportProperties"
-        return written.exists() and written.stat().st_mtime >= (self.out / "scene.toml").stat().st_mtime
+            self._record(None, 0, [0.0], 0, 0.0)
+            self._save_checkpoint()
 
     # ------------------------------------------------------------------ checkpoint
-    def _save_checkpoint(self, fluid_time_name: str) -> None:
-        """Everything needed to continue after this accepted step, in one atomic file
-        (``step.json`` beside it is a readable copy of the metadata)."""
-        ckpt = self.out / CHECKPOINT_DIR
-        ckpt.mkdir(exist_ok=True)
-        meta = json.dumps({"step": self.step, "t": self.state.t,
-                           "fluid_time_name": fluid_time_name, "fluid_work": self.fluid_work,
-                           "closure_max": self.closure_max})
-        arrays = {"u": self.state.u, "v": self.state.v, "a": self.state.a,
-                  "forces": self._forces_array(self.loads),
-                  "previous": np.array(self.previous[-3:]), "meta": np.array(meta)}
+    def _save_checkpoint(self) -> None:
+        """Everything needed to continue after this step, in one atomic file; taken before
+        the participants accept, so that their restart tokens name states that exist."""
+        meta = {"step": self.step, "fluid": self.fluid.restart_token(), "fluid_work": self.fluid_work,
+                "closure_max": self.closure_max}
+        arrays = {f"solid_{k}": v for k, v in self.solid.restart_token().items()}
+        arrays["previous"] = np.array(self.previous[-PREDICTOR_HISTORY:])
         arrays |= {f"qn_{k}": v for k, v in self.accelerator.state().items()}
-        tmp = ckpt / "state.tmp.npz"
-        np.savez(tmp, **arrays)
-        os.replace(tmp, ckpt / CHECKPOINT_FILE)
-        (ckpt / "step.tmp").write_text(meta)
-        os.replace(ckpt / "step.tmp", ckpt / "step.json")
+        save_checkpoint(self.out, arrays, meta)
 
     def _load_checkpoint(self) -> None:
-        data = np.load(self.out / CHECKPOINT_DIR / CHECKPOINT_FILE)
-        meta = json.loads(str(data["meta"]))
+        arrays, meta = load_checkpoint(self.out)
         self.step = int(meta["step"])
         self.fluid_work = float(meta["fluid_work"])
-        self.closure_max = dict(meta.get("closure_max", {}))  # absent in older checkpoints
-        self.state = SolidState(data["u"], data["v"], data["a"], float(meta["t"]))
-        forces = data["forces"]
-        self.loads = Loads(nodal_forces=forces) if forces.size else Loads()
-        self.previous = list(data["previous"])
-        self.accelerator.load_state({k[3:]: data[k] for k in data.files if k.startswith("qn_")})
-        self.runner.resume(meta["fluid_time_name"], self.step)
+        self.closure_max = dict(meta["closure_max"])
+        self.solid.restore({k[len("solid_"):]: v for k, v in arrays.items() if k.startswith("solid_")})
+        self.fluid.restore(meta["fluid"], self.step)
+        self.previous = list(arrays["previous"])
+        self.accelerator.load_state({k[3:]: v for k, v in arrays.items() if k.startswith("qn_")})
         # Rows after the checkpoint (a kill between row and checkpoint) are redone.
         self.history.truncate(self.step + 1)
-        interval = self.scene.numerics.vtu_interval
-        if interval:
+        if self.series is not None:
+            interval = self.scene.numerics.vtu_interval
             for step in range(0, self.step + 1, interval):
                 self.series.adopt(step, step * self.scene.time_step)
-        log.info("resuming at step %d (t = %.6g s)", self.step, self.state.t)
+        log.info("resuming at step %d (t = %.6g s)", self.step, self.step * self.scene.time_step)
 
-    @staticmethod
-    def _forces_array(loads: Loads) -> np.ndarray:
-        return np.zeros(0) if loads.nodal_forces is None else np.asarray(loads.nodal_forces)
-
-    # ------------------------------------------------------------------ one step
-    def _interface_forces(self, fluid: StepResult) -> Loads:
-        forces = np.zeros((self.cell.model.n_nodes, 3))
-        forces[self.iface[self.wall_to_iface]] = fluid.point_force
-        return Loads(nodal_forces=forces)
-
-    def _closure(self, x: np.ndarray) -> Closure:
-        """Worst side-wall closure of interface displacement ``x`` (flat or (n, 3))."""
-        return self.cell.side_wall_closure(x)
-
+    # ------------------------------------------------------------------ closure
     def _closure_text(self, c: Closure) -> str:
         return (f"side-wall closure {100 * c.value:.1f} % >= {100 * CLOSURE_LIMIT:.0f} % "
                 f"{c.where(self.scene.geometry.tube_half_length)}")
@@ -254,55 +162,53 @@ class CoupledRun:
         """The first iterate: the highest extrapolation order whose wall is below the limit."""
         for order in range(self.options.predictor_order, -1, -1):
             x0 = predict(self.previous, order).ravel()
-            c = self._closure(x0)
+            c = self.solid.side_wall_closure(x0)
             if c.value < CLOSURE_LIMIT:
                 if order < self.options.predictor_order:
                     log.info("step %d: predictor order %d (higher orders extrapolate the side "
                              "walls to >= %.0f %% closure)", self.step + 1, order,
                              100 * CLOSURE_LIMIT)
                 return x0
-        raise self._closed(c, self.step, self.state.t, "predictor",
+        raise self._closed(c, self.step, self.step * self.scene.time_step, "predictor",
                            f"the last accepted step is at {100 * c.value:.0f} %")
 
-    def _advance(self) -> None:
+    # ------------------------------------------------------------------ one step
+    @staticmethod
+    def _overshoot(exc: ParticipantError, first: bool) -> Exception:
+        """A participant failure on a later iterate (inverted fluid cells, a crashed solver,
+        Newton stalled under an overshooting load) is the accelerator's overshoot: the
+        iteration backs off. On the first iterate, the predictor, it is a real failure."""
+        return exc if first else RejectedIterate(str(exc).splitlines()[0])
+
+    def advance(self) -> dict:
+        """Iterate step n+1 to convergence, record and checkpoint it, accept it."""
         start = time.perf_counter()
-        scene = self.scene
-        t_n, dt = self.state.t, scene.time_step
-        t_next = (self.step + 1) * dt
+        dt = self.scene.time_step
+        t_n, t_next = self.step * dt, (self.step + 1) * dt
         trial: dict = {}
 
         def operator(x: np.ndarray) -> np.ndarray:
-            wall = x.reshape(-1, 3)[self.wall_to_iface]
             t0 = time.perf_counter()
             try:
-                fluid = self.runner.step(t_n, dt, wall)
-            except FoamError as exc:
+                loads = self.fluid.step(t_n, dt, x.reshape(-1, 3))
+            except ParticipantError as exc:
                 self.timers.fluid += time.perf_counter() - t0
-                # A later iterate that inverts cells, crashes the motion solver or stalls the
-                # pressure solver is the accelerator's overshoot: back off. The same on the
-                # first iterate, the predictor, is a real failure.
-                if not trial:
-                    raise
-                raise RejectedIterate(str(exc).splitlines()[0]) from exc
+                raise self._overshoot(exc, first=not trial) from exc
             t1 = time.perf_counter()
             self.timers.fluid += t1 - t0
-            loads = self._interface_forces(fluid)
             try:
-                state, info = self.cell.solve(self.state, t_next, loads, start_loads=self.loads)
-            except RuntimeError as exc:  # Newton failed under an overshooting iterate's load
+                solid = self.solid.step(t_next, loads.forces)
+            except ParticipantError as exc:
+                raise self._overshoot(exc, first=not trial) from exc
+            finally:
                 self.timers.solid += time.perf_counter() - t1
-                if not trial:
-                    raise
-                raise RejectedIterate(str(exc)) from exc
-            self.timers.solid += time.perf_counter() - t1
-            trial.update(fluid=fluid, loads=loads, state=state,
-                         newton=trial.get("newton", 0) + info.total_iterations)
-            return np.asarray(state.u[self.iface]).ravel()
+            trial.update(fluid=loads, newton=trial.get("newton", 0) + solid.iterations)
+            return solid.displacement.ravel()
 
         refused: list[Closure] = []
 
         def admissible(x: np.ndarray) -> str | None:
-            c = self._closure(x)
+            c = self.solid.side_wall_closure(x)
             if c.value < CLOSURE_LIMIT:
                 return None
             refused.append(c)
@@ -321,107 +227,72 @@ class CoupledRun:
             log.info("step %d: %d coupling iterates held back at the closure limit",
                      self.step + 1, len(refused))
         x_new = result.x.reshape(-1, 3)
+        loads: FluidLoads = trial["fluid"]
         # Work of the wall on the fluid: -(mean force of the fluid on the wall) . (wall motion).
-        f_old = self._forces_array(self.loads)
-        f_old = f_old[self.iface] if f_old.size else 0.0
-        f_new = trial["loads"].nodal_forces[self.iface]
-        self.fluid_work -= float(np.sum(0.5 * (f_old + f_new) * (x_new - self.previous[-1])))
-        self.state, self.loads = trial["state"], trial["loads"]
-        self.previous = (self.previous + [x_new])[-3:]
+        f_mean = 0.5 * (self.solid.interface_forces() + loads.forces)
+        self.fluid_work -= float(np.sum(f_mean * (x_new - self.previous[-1])))
+        self.previous = (self.previous + [x_new])[-PREDICTOR_HISTORY:]
         self.step += 1
-        c = self._closure(x_new)
-        if c.value > self.closure_max.get("value", -np.inf):
-            self.closure_max = {"value": c.value, "step": self.step,
-                                "omega_t": scene.loading.omega * self.state.t,
-                                "x": c.x, "y": c.y, "z": c.z}
-        self._record(self.state, self.loads, trial["fluid"], trial["newton"], result.residuals,
-                     result.iterations, time.perf_counter() - start)
-        # Checkpoint first, then let the runner prune t_n: a kill in between leaves a
-        # checkpoint whose fluid time directory exists.
-        self._save_checkpoint(self.runner.pending_time_name)
-        self.runner.accept()
+        # The solid accepts in memory; the fluid accepts (and prunes t_n on disk) only after
+        # the row and the checkpoint are written: a kill in between leaves a checkpoint whose
+        # fluid state exists.
+        self.solid.accept()
+        c = self.solid.side_wall_closure(x_new)
+        track_closure(self.closure_max, c.value, self.step, self.scene.loading.omega * t_next,
+                      x=c.x, y=c.y, z=c.z)
+        row = self._record(loads, trial["newton"], result.residuals, result.iterations,
+                           time.perf_counter() - start)
+        self._save_checkpoint()
+        self.fluid.accept()
+        if c.value >= CLOSURE_LIMIT:
+            raise self._closed(c, self.step, t_next, "converged", "the converged step, accepted and kept")
+        return row
 
-    def _record(self, state, loads, fluid: StepResult | None, newton, residuals, iterations,
-                wall_time):
-        row = self.cell.observe(state, loads) | {
+    def _record(self, fluid: FluidLoads | None, newton: int, residuals, iterations, wall_time) -> dict:
+        row = self.solid.observe() | {
             "step": self.step, "newton_iterations": newton, "coupling_iterations": iterations,
             "coupling_residual": residuals[-1], "wall_time_s": wall_time,
             "fluid_work": self.fluid_work}
         if fluid is not None:
-            row |= {"p_center": fluid.centre_pressure, "v_exit": float(fluid.exit_velocity[2]),
+            row |= {"p_center": fluid.centre_pressure, "v_exit": fluid.exit_velocity,
                     "exit_flow_rate": fluid.exit_flow_rate}
         self.history.append({k: row.get(k) for k in RUN_COLUMNS})
-        interval = self.scene.numerics.vtu_interval
-        if interval and self.step % interval == 0:
-            self.series.write(self.step, state.t, {"displacement": np.asarray(state.u)})
-        self.last_row = row
-
-    def _check_closure(self) -> None:
-        """Stop (``CavityClosed``) if the accepted step's side wall is at the limit anywhere."""
-        c = self._closure(self.state.u[self.iface])
-        if c.value >= CLOSURE_LIMIT:
-            raise self._closed(c, self.step, self.state.t, "converged",
-                               "the converged step, accepted and kept")
+        if self.series is not None and self.step % self.scene.numerics.vtu_interval == 0:
+            self.series.write(self.step, row["t"], self.solid.point_data())
+        return row
 
     # ------------------------------------------------------------------ the loop
-    def run(self, progress: bool = True) -> RunResult:
-        scene = self.scene
-        status, reason, closed_at = "finished", "", None
-        bar = tqdm(total=scene.n_steps, initial=self.step, desc=scene.name, unit="step",
-                   disable=not progress)
-        try:
-            while self.step < scene.n_steps:
-                start = time.perf_counter()
-                try:
-                    self._advance()
-                finally:
-                    self.timers.total += time.perf_counter() - start
-                row = self.last_row
-                bar.update(1)
-                bar.set_postfix(cycle=f"{row['t'] / scene.period:.2f}",
-                                its=row["coupling_iterations"],
-                                res=f"{row['coupling_residual']:.1e}")
-                self._check_closure()
-        except CavityClosed as exc:
-            status, reason, closed_at = "closed", str(exc), exc.details
-        except CouplingDivergence as exc:
-            status, reason = "diverged", (f"coupling failed in step {self.step + 1} "
-                                          f"(t = {(self.step + 1) * scene.time_step:.6g} s): {exc}")
-        except FoamError as exc:
-            log.debug("fluid failure", exc_info=True)
-            status, reason = "fluid_failed", f"fluid solver failed in step {self.step + 1}: {exc}"
-        except RuntimeError as exc:
-            status, reason = "solid_failed", f"step {self.step + 1}: {exc}"
-        finally:
-            bar.close()
-        summary = self.summarise(status, reason, closed_at)
-        if status != "finished":
-            raise RunFailed(f"{reason}\nlogs: {self.out / FLUID_DIR / 'logs'}; "
-                            f"finished steps: {self.history.path}; summary: "
-                            f"{self.out / 'summary.json'}")
-        return RunResult(self.out, summary, self.history.path, self.timers)
+    def summary_extra(self) -> dict:
+        return {}
 
-    def summarise(self, status: str, reason: str = "", closed_at: dict | None = None) -> dict:
-        """Write ``summary.json`` (status, reason, figures of the steady cycle if there is one)."""
-        h = self.history.arrays()
-        summary: dict = {"status": status, "reason": reason, "steps": int(self.step),
-                         "wall_time_s": self.timers.total,
-                         "time_split_s": {"fluid": self.timers.fluid, "solid": self.timers.solid,
-                                          "other": self.timers.other()},
-                         "mean_coupling_iterations": float(np.nanmean(h["coupling_iterations"][1:]))
-                         if len(h["step"]) > 1 else float("nan"),
-                         "closure_max": self.closure_max.get("value", 0.0),
-                         "closure_max_at": {k: v for k, v in self.closure_max.items() if k != "value"},
-                         "closure_limit": CLOSURE_LIMIT,
-                         **({"closed_at": closed_at} if closed_at else {}),
-                         "pi_groups": pi_groups(self.scene).as_dict()}
-        return finish_summary(self.scene, h, self.out, summary)
+    def run(self, progress: bool = True) -> RunResult:
+        """Run to the scene's last step (see :func:`orchestrator.models.driver.run_steps`)."""
+        return run_steps(self, progress)
+
+
+def openfoam_run(scene: Scene, out: str | Path, resume: bool = False,
+                 existing_case: bool = False) -> CoupledRun:
+    """The coupled run of ``scene`` with OpenFOAM and the finite-strain solid cell.
+
+    ``existing_case``: ``out`` was made by :func:`write_case_dir`; its fluid case is used
+    as written (so edits to ``fluid/system/*`` count) unless ``scene.toml`` is newer.
+    """
+    out = Path(out)
+    meshes = build_meshes(scene.geometry, scene.numerics.mesh)
+    solid = CellSolid(SolidCell(scene, meshes))
+    case_dir = out / FLUID_DIR
+    resuming = resume and checkpoint_path(out).exists()
+    current = existing_case and case_is_current(case_dir, out)
+    if existing_case and not current:
+        log.warning("scene.toml is newer than the fluid case: rewriting %s", case_dir)
+    fluid = FoamFluid.create(scene, meshes, case_dir, attach=resuming or current)
+    return CoupledRun(scene, out, fluid, solid, resume=resume)
 
 
 def run_coupled(scene: Scene, out: str | Path, resume: bool = False, progress: bool = True,
                 existing_case: bool = False) -> RunResult:
-    """Run (or resume) the coupled simulation of ``scene`` in ``out``."""
-    return CoupledRun(scene, out, resume, existing_case).run(progress)
+    """Run (or resume) the coupled simulation of ``scene`` in ``out`` (OpenFOAM + solid)."""
+    return openfoam_run(scene, out, resume, existing_case).run(progress)
 
 
 RUN_SCRIPT = """#!/usr/bin/env bash
@@ -438,15 +309,14 @@ def write_case_dir(scene: Scene, out: str | Path) -> Path:
     Contents: ``scene.toml`` (the resolved scene, every default written out), the
     OpenFOAM case in ``fluid/``, the solid and fluid meshes as VTU, and ``run.sh``.
     """
+    from foam_case.case import write_case
     from orchestrator.problem.mesh import write_vtu
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_scene(scene, out / "scene.toml")
+    write_scene(scene, out / SCENE_FILE)
     meshes = build_meshes(scene.geometry, scene.numerics.mesh)
-    m = meshes.fluid
-    write_case(out / FLUID_DIR, HexMesh(m.points, m.cells, m.patches), fluid_config(scene),
-               overwrite=True)
+    write_case(out / FLUID_DIR, fluid_hexmesh(meshes), fluid_config(scene), overwrite=True)
     write_vtu(meshes.solid, out / "solid_mesh.vtu")
     write_vtu(meshes.fluid, out / "fluid_mesh.vtu")
     script = out / "run.sh"

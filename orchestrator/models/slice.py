@@ -49,12 +49,13 @@ from solid import (FacetSet, FollowerPressure, Loads, NewtonOptions, SolidModel,
                    StaticSolver, jacobian_range, node_dofs, reaction_force, strain_energy)
 from solid import enclosed_volume
 
-from orchestrator.coupling.participants import SolidFailed
-from orchestrator.models.fsi import CHECKPOINT_DIR, CHECKPOINT_FILE, CLOSURE_LIMIT, RUN_COLUMNS, RunFailed, RunResult, Timers
+from orchestrator.coupling.participants import FluidFailed, SolidFailed
+from orchestrator.models.driver import (CLOSURE_LIMIT, RUN_COLUMNS, CavityClosed, RunResult, Timers,
+                                        prepare_run_dir, run_steps, track_closure)
+from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint
+from orchestrator.outputs.layout import SLICE_TABLE_FILE
 from orchestrator.outputs.history import HISTORY_FILE, History
 from orchestrator.problem.mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
-from orchestrator.problem.pi_groups import pi_groups
-from orchestrator.outputs.summary import finish_summary
 from orchestrator.problem.scene import Scene, SceneError, scene_to_dict, write_scene
 from orchestrator.models.solid_cell import materials
 
@@ -62,7 +63,6 @@ log = logging.getLogger(__name__)
 # scikit-fem logs every assembly at INFO; a table build does hundreds.
 logging.getLogger("skfem").setLevel(logging.WARNING)
 
-TABLE_FILE = "slice_table.npz"
 #: Bump when the section computation changes: cached tables of other versions are rebuilt.
 TABLE_VERSION = 5
 #: Section table fields (per unit length of the quarter section, SI).
@@ -82,6 +82,9 @@ NEWTON_TOL = 1e-10
 #: force along the tube) rather than plane strain (eps = 0 everywhere).
 GENERALIZED_PLANE_STRAIN = True
 NEWTON_MAX = 30
+#: A step whose flow Newton fails is split in two, up to this many times (2^4 = 16 substeps):
+#: near closure the exit conductance collapses within one step and the full step overshoots.
+MAX_SUBSTEP_LEVELS = 4
 
 
 # --------------------------------------------------------------------------- sections
@@ -403,7 +406,7 @@ def flow_step(table: SectionTable, stations: Stations, v: float, area_old: np.nd
 
     Raises
     ------
-    RuntimeError
+    FluidFailed
         Newton did not converge.
     """
     h, L = stations.h, stations.lengths
@@ -444,7 +447,7 @@ def flow_step(table: SectionTable, stations: Stations, v: float, area_old: np.nd
         scale = scale or max(np.abs(p).max(), 1e-30)
         if np.abs(dp).max() <= NEWTON_TOL * max(scale, np.abs(p).max()):
             return p, (axial_strains(table, L, v, p) if axial else None), it
-    raise RuntimeError(f"lubrication Newton did not converge in {NEWTON_MAX} iterations "
+    raise FluidFailed(f"lubrication Newton did not converge in {NEWTON_MAX} iterations "
                        f"(last correction {np.abs(dp).max():.3g} Pa)")
 
 
@@ -479,7 +482,11 @@ def estimate_peak_pressure(scene: Scene, section: CrossSectionModel, v_max: floa
 
 
 class SliceRun:
-    """One slice-model run in directory ``out`` (created, or resumed)."""
+    """One slice-model run in directory ``out`` (created, or resumed); a
+    :class:`~orchestrator.models.driver.Stepper` for the run driver."""
+
+    model = "slice"
+    logs = None
 
     def __init__(self, scene: Scene, out: str | Path, resume: bool = False):
         from orchestrator.workflows.fidelity import choose_fidelity
@@ -493,7 +500,6 @@ class SliceRun:
         for w in self.warnings:
             log.warning("%s", w)
         self.out = Path(out)
-        self.out.mkdir(parents=True, exist_ok=True)
         self.timers = Timers()
         self.meshes = build_section_meshes(scene.geometry, scene.numerics.mesh)
         self.section = CrossSectionModel(scene, self.meshes)
@@ -503,18 +509,15 @@ class SliceRun:
         self.key = json.dumps({k: d[k] for k in ("geometry", "tube", "matrix")} | {
             "mesh": scene.numerics.mesh, "amplitude": scene.amplitude, "version": TABLE_VERSION},
             sort_keys=True)
-        ckpt = self.out / CHECKPOINT_DIR / CHECKPOINT_FILE
-        resuming = resume and ckpt.exists()
-        if not resuming:
-            write_scene(scene, self.out / "scene.toml")
+        resuming = prepare_run_dir(scene, self.out, resume)
         self.history = History(self.out / HISTORY_FILE, RUN_COLUMNS, resume=resuming)
         self.table = self._table(grow=0)
         if resuming:
-            with np.load(ckpt) as d:
-                self.step, self.p, self.eps = int(d["step"]), d["p"].copy(), d["eps"].copy()
-                self.exit_flow = float(d["exit_flow"])
-                self.fluid_work = float(d["fluid_work"])
-                self.timers.total += float(d["wall_time_s"])
+            arrays, meta = load_checkpoint(self.out)
+            self.step, self.p, self.eps = int(meta["step"]), arrays["p"], arrays["eps"]
+            self.exit_flow, self.fluid_work = float(meta["exit_flow"]), float(meta["fluid_work"])
+            self.closure_max = dict(meta["closure_max"])
+            self.timers.total += float(meta["wall_time_s"])
             self.history.truncate(self.step + 1)
             log.info("resuming %s at step %d", self.out, self.step)
         else:
@@ -522,12 +525,13 @@ class SliceRun:
             self.p = np.zeros(len(self.stations.z))
             self.eps = np.zeros(len(self.stations.z))
             self.exit_flow = 0.0
-            self._record(0, 0, 0.0)
+            self.closure_max: dict = {}
+            self._record(0, 0.0)
             self._save_checkpoint()
 
     # ------------------------------------------------------------------ table
     def _table(self, grow: int) -> SectionTable:
-        path = self.out / TABLE_FILE
+        path = self.out / SLICE_TABLE_FILE
         table = SectionTable.load(path, self.key) if grow == 0 else None
         if table is None:
             t0 = time.perf_counter()
@@ -535,43 +539,71 @@ class SliceRun:
             p_max = PRESSURE_MARGIN * 2.0 ** grow * max(
                 estimate_peak_pressure(self.scene, self.section, v_max), 1e-6 * self.scene.matrix.G)
             table = SectionTable.build(self.section, v_max, p_max)
-            self.timers.solid += time.perf_counter() - t0
-            self.timers.total += time.perf_counter() - t0
+            elapsed = time.perf_counter() - t0
+            self.timers.solid += elapsed
+            if grow == 0:  # a table grown within a step counts in that step's time
+                self.timers.total += elapsed
             table.save(path, self.key)
             log.info("section table %d x %d, |p| <= %.4g Pa, in %.2f s (%d failed points)",
                      len(table.v), len(table.p), p_max, table.build_time_s, table.failed.sum())
         return table
 
     # ------------------------------------------------------------------ steps
-    def _advance(self) -> int:
-        """One time step: the flow, the closure check, then the new state is committed."""
+    def _flow(self, t0: float, dt: float, p: np.ndarray, eps: np.ndarray, level: int = 0):
+        """Pressures and axial strains at ``t0 + dt`` from ``(p, eps)`` at ``t0``, and the
+        Newton iterations; a step whose Newton fails is done as two half steps (up to
+        :data:`MAX_SUBSTEP_LEVELS` times). The side-wall closure is checked on every
+        (sub)step before its state is used."""
+        scene = self.scene
+        v0, v1 = scene.top_displacement(t0), scene.top_displacement(t0 + dt)
+        try:
+            for grow in range(MAX_TABLE_GROWTHS + 1):
+                area_old = section_values(self.table, v0, p, eps, "area")
+                p1, eps1, its = flow_step(self.table, self.stations, v1, area_old, p, dt,
+                                          scene.fluid.mu, axial=GENERALIZED_PLANE_STRAIN)
+                if np.abs(p1).max() <= self.table.p[-1]:
+                    break
+                if grow == MAX_TABLE_GROWTHS:
+                    raise FluidFailed(f"pressure {np.abs(p1).max():.4g} Pa leaves the section table "
+                                      f"(|p| <= {self.table.p[-1]:.4g} Pa) after "
+                                      f"{MAX_TABLE_GROWTHS} enlargements")
+                log.info("step %d: |p| = %.4g Pa leaves the section table; enlarging it",
+                         self.step + 1, np.abs(p1).max())
+                self.table = self._table(grow + 1)
+        except FluidFailed as exc:
+            if level == MAX_SUBSTEP_LEVELS:
+                raise FluidFailed(f"{exc} (also in steps of dt / {2 ** level})") from exc
+            log.info("step %d: %s; splitting the step", self.step + 1, exc)
+            p_half, eps_half, its_a = self._flow(t0, dt / 2, p, eps, level + 1)
+            p1, eps1, its_b = self._flow(t0 + dt / 2, dt / 2, p_half, eps_half, level + 1)
+            return p1, eps1, its_a + its_b
+        eps1 = eps1 if eps1 is not None else np.zeros_like(p1)
+        self._check_closure(section_values(self.table, v0, p, eps, "closure"),
+                            section_values(self.table, v1, p1, eps1, "closure"), t0, dt)
+        return p1, eps1, its
+
+    def advance(self) -> dict:
+        """One time step: the flow (closure checked), the new state committed, recorded and
+        checkpointed."""
+        start = time.perf_counter()
         scene, dt = self.scene, self.scene.time_step
-        t0, t1 = self.step * dt, (self.step + 1) * dt
-        v0, v1 = scene.top_displacement(t0), scene.top_displacement(t1)
-        for grow in range(MAX_TABLE_GROWTHS + 1):
-            area_old = section_values(self.table, v0, self.p, self.eps, "area")
-            p, eps, its = flow_step(self.table, self.stations, v1, area_old, self.p, dt,
-                                    scene.fluid.mu, axial=GENERALIZED_PLANE_STRAIN)
-            if np.abs(p).max() <= self.table.p[-1]:
-                break
-            if grow == MAX_TABLE_GROWTHS:
-                raise RuntimeError(f"pressure {np.abs(p).max():.4g} Pa leaves the section table "
-                                   f"(|p| <= {self.table.p[-1]:.4g} Pa) after "
-                                   f"{MAX_TABLE_GROWTHS} enlargements")
-            log.info("step %d: |p| = %.4g Pa leaves the section table; enlarging it",
-                     self.step + 1, np.abs(p).max())
-            self.table = self._table(grow + 1)
-        self._check_closure(section_values(self.table, v0, self.p, self.eps, "closure"),
-                            section_values(self.table, v1, p, eps, "closure"), t0)
+        t0 = self.step * dt
+        v0, v1 = scene.top_displacement(t0), scene.top_displacement(t0 + dt)
+        area_old = section_values(self.table, v0, self.p, self.eps, "area")
+        p, eps, its = self._flow(t0, dt, self.p, self.eps)
         area_new = section_values(self.table, v1, p, eps, "area")
         L = self.stations.lengths
         self.fluid_work -= float(np.sum(L * 0.5 * (self.p + p) * (area_new - area_old)))
         self.exit_flow = -float(np.sum(L * (area_new - area_old))) / dt
-        self.p, self.eps = p, (eps if eps is not None else np.zeros_like(p))
+        self.p, self.eps = p, eps
         self.step += 1
-        return its
+        elapsed = time.perf_counter() - start
+        self.timers.fluid += elapsed
+        row = self._record(its, elapsed)
+        self._save_checkpoint()
+        return row
 
-    def _record(self, its: int, newton: int, wall_time: float) -> None:
+    def _record(self, its: int, wall_time: float) -> dict:
         scene, table = self.scene, self.table
         t = self.step * scene.time_step
         v = scene.top_displacement(t)
@@ -580,6 +612,8 @@ class SliceRun:
         g = scene.geometry
         q_exit = self.exit_flow
         closure = val["closure"]
+        worst = int(np.argmax(closure))
+        track_closure(self.closure_max, closure[worst], self.step, scene.loading.omega * t, z=z[worst])
         row = {
             "step": self.step, "t": t, "omega_t": scene.loading.omega * t,
             "top_displacement": v, "strain": v / (0.5 * g.cell_height),
@@ -593,84 +627,52 @@ class SliceRun:
             "closure_exit": float(closure[-1]),
             "strain_energy": float(np.sum(L * val["energy"])),
             "j_min_matrix": float(val["theta_min"].min()), "j_max_matrix": float(val["theta_max"].max()),
-            "newton_iterations": newton, "coupling_iterations": its, "coupling_residual": 0.0,
+            "newton_iterations": 0, "coupling_iterations": its, "coupling_residual": 0.0,
             "wall_time_s": wall_time,
         }
         self.history.append(row)
-        self.last_row = row
+        return row
 
     def _save_checkpoint(self) -> None:
-        d = self.out / CHECKPOINT_DIR
-        d.mkdir(exist_ok=True)
-        tmp = d / "state.tmp.npz"
-        np.savez(tmp, step=self.step, p=self.p, eps=self.eps, exit_flow=self.exit_flow,
-                 fluid_work=self.fluid_work,
-                 wall_time_s=self.timers.total)
-        os.replace(tmp, d / CHECKPOINT_FILE)
+        save_checkpoint(self.out, {"p": self.p, "eps": self.eps},
+                        {"step": self.step, "exit_flow": self.exit_flow, "fluid_work": self.fluid_work,
+                         "closure_max": self.closure_max, "wall_time_s": self.timers.total})
 
-    def _check_closure(self, before: np.ndarray, after: np.ndarray, t0: float) -> None:
-        """Stop before a step in which a side wall reaches :data:`CLOSURE_LIMIT`; the phase
-        and station of the crossing are interpolated linearly within the step."""
-        crossing = (after >= CLOSURE_LIMIT) & (before < CLOSURE_LIMIT)
+    def _check_closure(self, before: np.ndarray, after: np.ndarray, t0: float, dt: float) -> None:
+        """Stop before a (sub)step in which a side wall reaches :data:`CLOSURE_LIMIT`; the
+        phase and station of the crossing are interpolated linearly within it."""
         if not (after >= CLOSURE_LIMIT).any():
             return
+        crossing = (after >= CLOSURE_LIMIT) & (before < CLOSURE_LIMIT)
         theta = np.ones_like(after)
         theta[crossing] = (CLOSURE_LIMIT - before[crossing]) / (after[crossing] - before[crossing])
         theta[before >= CLOSURE_LIMIT] = 0.0
         worst = int(np.argmin(theta))
-        omega_t = self.scene.loading.omega * (t0 + theta[worst] * self.scene.time_step)
-        raise RunFailed(
+        omega_t = self.scene.loading.omega * (t0 + theta[worst] * dt)
+        z = float(self.stations.z[worst])
+        raise CavityClosed(
             f"cavity side walls reach {100 * CLOSURE_LIMIT:.0f} % closure at "
-            f"z = {1e3 * self.stations.z[worst]:.3g} mm, omega t = {omega_t:.3f} rad (in step "
-            f"{self.step + 1}); contact is not modelled. The {self.step + 1} states before are "
-            f"in {self.history.path}")
+            f"z = {1e3 * z:.3g} mm, omega t = {omega_t:.3f} rad (in step {self.step + 1}); "
+            f"contact is not modelled. The {self.step + 1} states before are kept",
+            {"closure": CLOSURE_LIMIT, "step": self.step + 1, "omega_t": omega_t, "z": z,
+             "stage": "within step"})
 
-    def run(self, progress: bool = True) -> RunResult:
-        scene = self.scene
-        status, reason = "finished", ""
-        bar = tqdm(total=scene.n_steps, initial=self.step, desc=f"{scene.name} (slice)",
-                   unit="step", disable=not progress)
-        try:
-            while self.step < scene.n_steps:
-                start = time.perf_counter()
-                its = self._advance()
-                elapsed = time.perf_counter() - start
-                self.timers.fluid += elapsed
-                self.timers.total += elapsed
-                self._record(its, 0, elapsed)
-                self._save_checkpoint()
-                bar.update(1)
-        except RunFailed as exc:
-            status, reason = "closed", str(exc)
-        except RuntimeError as exc:
-            status, reason = "failed", f"step {self.step + 1}: {exc}"
-        finally:
-            bar.close()
-        summary = self.summarise(status, reason)
-        if status != "finished":
-            raise RunFailed(f"{reason}\nfinished steps: {self.history.path}; summary: "
-                            f"{self.out / 'summary.json'}")
-        return RunResult(self.out, summary, self.history.path, self.timers)
-
-    def summarise(self, status: str, reason: str = "") -> dict:
-        h = self.history.arrays()
+    def summary_extra(self) -> dict:
         t = self.table
-        summary: dict = {
-            "status": status, "reason": reason, "steps": int(self.step), "model": "slice",
-            "wall_time_s": self.timers.total,
-            "time_split_s": {"sections": t.build_time_s, "flow": self.timers.fluid,
-                             "other": max(self.timers.total - self.timers.fluid, 0.0)},
-            "mean_coupling_iterations": float(np.nanmean(h["coupling_iterations"][1:]))
-            if len(h["step"]) > 1 else float("nan"),
+        extra: dict = {
             "slice": {"stations": len(self.stations.z), "table_shape": list(t.failed.shape),
                       "table_pressure_range": [float(t.p[0]), float(t.p[-1])],
                       "table_failed_points": int(t.failed.sum()),
+                      "table_build_time_s": t.build_time_s,
                       "section_solid_hexes": len(self.meshes.solid.hexes),
-                      "section_cavity_quads": int((self.meshes.plane.region == CAVITY).sum())},
-            "pi_groups": pi_groups(self.scene).as_dict()}
+                      "section_cavity_quads": int((self.meshes.plane.region == CAVITY).sum())}}
         if self.warnings:
-            summary["warnings"] = self.warnings
-        return finish_summary(self.scene, h, self.out, summary, model="slice")
+            extra["warnings"] = self.warnings
+        return extra
+
+    def run(self, progress: bool = True) -> RunResult:
+        """Run to the scene's last step (see :func:`orchestrator.models.driver.run_steps`)."""
+        return run_steps(self, progress)
 
 
 def run_slice(scene: Scene, out: str | Path, resume: bool = False, progress: bool = True) -> RunResult:

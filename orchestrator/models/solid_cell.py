@@ -32,7 +32,7 @@ from solid import (DynamicOptions, DynamicSolver, FacetSet, Loads, NeoHookean, N
                    SaintVenantKirchhoff, SolidModel, SolidState, StaticSolver, SolveInfo,
                    enclosed_volume, jacobian_range, node_dofs, reaction_force, strain_energy)
 
-from orchestrator.coupling.participants import SolidFailed
+from orchestrator.coupling.participants import SolidFailed, SolidStep
 from orchestrator.problem.mesh import MATRIX, TUBE, CellMeshes
 from orchestrator.problem.scene import Scene
 
@@ -219,3 +219,64 @@ class SolidCell:
             "j_max_matrix": j["max_theta"],
             **closure,
         }
+
+
+class CellSolid:
+    """The solid participant of a coupled run (:class:`~orchestrator.coupling.participants.SolidParticipant`):
+    a :class:`SolidCell` with its accepted state and the forces that state was solved under.
+
+    Interface arrays are (n, 3) in ``meshes.solid_interface_nodes`` order.
+    """
+
+    def __init__(self, cell: SolidCell):
+        self.cell = cell
+        self.mesh = cell.meshes.solid
+        self.nodes = cell.meshes.solid_interface_nodes
+        self.state = cell.initial_state()
+        self.loads = Loads()
+        self._trial: tuple[SolidState, Loads] | None = None
+
+    def _loads(self, interface_forces: np.ndarray) -> Loads:
+        forces = np.zeros((self.cell.model.n_nodes, 3))
+        forces[self.nodes] = interface_forces
+        return Loads(nodal_forces=forces)
+
+    def step(self, t_next: float, interface_forces: np.ndarray) -> SolidStep:
+        loads = self._loads(interface_forces)
+        state, info = self.cell.solve(self.state, t_next, loads, start_loads=self.loads)
+        self._trial = (state, loads)
+        return SolidStep(np.asarray(state.u[self.nodes]), info.total_iterations)
+
+    def accept(self) -> None:
+        if self._trial is None:
+            raise RuntimeError("accept: no solid step to accept")
+        self.state, self.loads = self._trial
+        self._trial = None
+
+    def interface_displacement(self) -> np.ndarray:
+        return np.asarray(self.state.u[self.nodes])
+
+    def interface_forces(self) -> np.ndarray:
+        if self.loads.nodal_forces is None:
+            return np.zeros((len(self.nodes), 3))
+        return np.asarray(self.loads.nodal_forces)[self.nodes]
+
+    def side_wall_closure(self, interface_displacement: np.ndarray) -> Closure:
+        return self.cell.side_wall_closure(interface_displacement)
+
+    def observe(self) -> dict[str, float]:
+        return self.cell.observe(self.state, self.loads)
+
+    def point_data(self) -> dict[str, np.ndarray]:
+        """Fields of the accepted state for the VTU series."""
+        return {"displacement": np.asarray(self.state.u)}
+
+    def restart_token(self) -> dict[str, np.ndarray]:
+        s = self.state
+        return {"u": s.u, "v": s.v, "a": s.a, "t": np.array(s.t), "forces": self.interface_forces()}
+
+    def restore(self, token: dict[str, np.ndarray]) -> None:
+        self.state = SolidState(token["u"], token["v"], token["a"], float(token["t"]))
+        forces = np.asarray(token["forces"])
+        self.loads = self._loads(forces) if np.any(forces) else Loads()
+        self._trial = None

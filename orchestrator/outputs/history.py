@@ -14,6 +14,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from orchestrator.outputs.layout import HISTORY_FILE
+
 #: Column name -> (unit, meaning). The one place that documents history.csv.
 COLUMNS: dict[str, tuple[str, str]] = {
     "step": ("1", "time step index (0 = initial state)"),
@@ -38,7 +40,6 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "wall_time_s": ("s", "wall-clock time of the step"),
 }
 
-HISTORY_FILE = "history.csv"
 
 
 class History:

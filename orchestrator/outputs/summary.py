@@ -10,10 +10,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from orchestrator.outputs.energy import cycle_energy, steady_cycle
+from orchestrator.outputs.layout import HYSTERESIS_FILE, SUMMARY_FILE
 from orchestrator.problem.scene import Scene
 
-SUMMARY_FILE = "summary.json"
-HYSTERESIS_FILE = "hysteresis.png"
 
 
 def _finite_max(values: np.ndarray) -> float:

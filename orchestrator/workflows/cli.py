@@ -120,7 +120,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"no efficiency: {s.get('note', 'no full cycle')}")
     if fidelity.get("model") == "slice":
         print(f"{s['steps']} steps in {s['wall_time_s']:.1f} s (section table "
-              f"{s['time_split_s']['sections']:.1f} s)")
+              f"{s['time_split_s']['solid']:.1f} s)")
     else:
         print(f"{s['steps']} steps, {s['mean_coupling_iterations']:.2f} coupling iterations per "
               f"step, {s['wall_time_s']:.0f} s")
