@@ -199,3 +199,4 @@ def test_closing_side_walls_stop_as_closed_before_the_fluid_sees_the_limit(tmp_p
     assert at["stage"] == "coupling" and at["step"] == 3
     assert at["z"] == pytest.approx(s.geometry.tube_half_length)
     assert out["closure_max"] < CLOSURE_LIMIT and out["steps"] == 2
+
