@@ -7,8 +7,11 @@ solid step *from the same accepted state* t_n. So each participant can
 * ``step``: compute t_n+1 from its accepted state under the partner's interface data,
   as often as asked (nothing is committed);
 * ``accept``: make the last ``step`` its new accepted state;
-* ``restart_token`` / ``restore``: name its accepted state for a checkpoint (plain JSON
-  and arrays) and come back to it after a kill.
+* ``restart_token`` / ``restore``: name the state to resume from for a checkpoint (plain
+  JSON or arrays) and come back to it after a kill. The run checkpoints after a step has
+  converged and *before* the participants accept it, so the fluid's token names the state
+  its last ``step`` computed (the one ``accept`` keeps); an accept that prunes files runs
+  only once the checkpoint is on disk.
 
 Interface data travel in the solid's interface node order (``(n, 3)`` arrays, SI):
 the solid gives wall displacements (m), the fluid gives nodal forces on those nodes (N).
@@ -91,7 +94,8 @@ class FluidParticipant(Protocol):
         ...
 
     def restart_token(self) -> dict[str, Any]:
-        """JSON-serialisable name of the accepted state (for a checkpoint)."""
+        """JSON-serialisable name of the state the last ``step`` computed (the accepted
+        state if none since the last ``accept``), for the checkpoint."""
         ...
 
     def restore(self, token: dict[str, Any], step: int) -> None:

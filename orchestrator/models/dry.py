@@ -11,6 +11,7 @@ import numpy as np
 from tqdm import tqdm
 
 from orchestrator.outputs.history import HISTORY_FILE, History
+from orchestrator.outputs.layout import SCENE_FILE, SOLID_SERIES
 from orchestrator.problem.mesh import build_meshes
 from orchestrator.problem.scene import Scene, write_scene
 from orchestrator.models.solid_cell import SolidCell
@@ -45,12 +46,12 @@ def run_dry_cell(scene: Scene, out: str | Path, progress: bool = True) -> DryRes
     start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_scene(scene, out / "scene.toml")
+    write_scene(scene, out / SCENE_FILE)
     meshes = build_meshes(scene.geometry, scene.numerics.mesh)
     cell = SolidCell(scene, meshes)
     history = History(out / HISTORY_FILE, DRY_COLUMNS)
     mesh = meshes.solid
-    series = VtuSeries(out, "solid", mesh.points, mesh.hexes, {"region": mesh.region})
+    series = VtuSeries(out, SOLID_SERIES, mesh.points, mesh.hexes, {"region": mesh.region})
     interval = scene.numerics.vtu_interval
     log.info("dry cell: %d hexes, %d dofs, %d steps", len(mesh.hexes), cell.model.ndof, scene.n_steps)
 

@@ -6,9 +6,10 @@ Three choices, each from a dimensionless group and a threshold stated here once:
   below :data:`~orchestrator.problem.pi_groups.SOLID_INERTIA_QUASI_STATIC`, else dynamic;
 * **fluid**: Stokes (creeping) when the Reynolds number rho_f |A| omega H / mu is below
   :data:`~orchestrator.problem.pi_groups.REYNOLDS_STOKES`, else Navier-Stokes;
-* **model**: the slice model (plane-strain sections + 1D lubrication) when the solid is
-  quasi-static, the fluid is Stokes and the cell is slender, H / L_T <= :data:`SLENDER`
-  (the sections are in plane strain except within about a cell height of the exit);
+* **model**: the slice model (generalized plane-strain sections + 1D lubrication) when
+  the solid is quasi-static, the fluid is Stokes and the cell is slender,
+  H / L_T <= :data:`SLENDER` (the 3D solution is sectional except within about a cell
+  height of the exit);
   otherwise the 3D coupled run (OpenFOAM's pimpleFoam always solves Navier-Stokes, which
   is also right, only slower, in the Stokes regime).
 """
