@@ -1,8 +1,11 @@
 """The ``macfsi`` command line.
 
-Every command validates the scene (file + ``--set key=value`` overrides) before it does
-any expensive work; bad input exits with status 2 and a message naming the key, its
-value and the valid range.
+Every command validates the scene (file + ``--set key=value`` overrides), including the
+up-front feasibility check of ``run`` and ``sweep``, and its ``--out`` directory before it
+does any expensive work. Exit status: 0 done; 1 a run or a sweep point did not finish;
+2 bad input, with one line on stderr naming what is wrong (``invalid scene:`` the key, its
+value and the valid range; ``invalid sweep file:``; ``sweep:`` a sweep that cannot start,
+e.g. an unreachable scheduler; ``--out``/``run`` paths); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -10,12 +13,50 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
+import tempfile
 from pathlib import Path
 
-from orchestrator.problem.scene import SceneError, describe_keys, load_scene
+from orchestrator.coupling.participants import ParticipantError
+from orchestrator.problem.scene import Scene, SceneError, describe_keys, load_scene
 
 log = logging.getLogger("macfsi")
+
+
+class CommandError(Exception):
+    """Bad command-line input other than the scene (paths): one line, exit status 2."""
+
+
+def check_out_dir(path: Path, flag: str = "--out") -> None:
+    """Refuse an output directory that cannot be made or written, creating nothing.
+
+    Parameters
+    ----------
+    path : Path
+        The directory; it need not exist, but then its nearest existing ancestor must be a
+        directory in which a directory can be made.
+    flag : str
+        How the message names the option.
+
+    Raises
+    ------
+    CommandError
+        ``path`` (or an ancestor) is a file, or the directory cannot be written (read-only,
+        no permission, a pseudo-filesystem such as /proc).
+    """
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        what = "is" if probe == path else f"is under {probe}, which is"
+        raise CommandError(f"{flag} {path} {what} an existing file, not a directory")
+    try:  # the only honest test of writability (root ignores permission bits; /proc lies)
+        os.rmdir(tempfile.mkdtemp(prefix=".macfsi-probe-", dir=probe))
+    except OSError as exc:
+        raise CommandError(f"{flag} {path}: cannot write in {probe} ({exc.strerror or exc})") from None
 
 
 def _scene_args(p: argparse.ArgumentParser) -> None:
@@ -51,6 +92,7 @@ def cmd_mesh(args: argparse.Namespace) -> int:
     from orchestrator.problem.mesh import build_meshes, plot_cross_section, write_vtu
 
     scene = load_scene(args.scene, args.overrides)
+    check_out_dir(args.out)
     meshes = build_meshes(scene.geometry, scene.numerics.mesh)
     args.out.mkdir(parents=True, exist_ok=True)
     write_vtu(meshes.solid, args.out / "solid_mesh.vtu")
@@ -66,6 +108,7 @@ def cmd_solid(args: argparse.Namespace) -> int:
     from orchestrator.models.dry import run_dry_cell
 
     scene = load_scene(args.scene, args.overrides)
+    check_out_dir(args.out)
     result = run_dry_cell(scene, args.out, progress=not args.quiet)
     print(f"dry cell: {result.n_steps} steps in {result.wall_time_s:.1f} s; "
           f"peak |stress| {result.max_abs_stress / 1e6:.4g} MPa, "
@@ -74,24 +117,42 @@ def cmd_solid(args: argparse.Namespace) -> int:
     return 0
 
 
-def _scene_or_case(args: argparse.Namespace):
-    """``macfsi run`` takes a scene file or a case directory made by ``macfsi case``."""
+def _scene_or_case(args: argparse.Namespace) -> tuple[Scene, Path, bool]:
+    """``macfsi run`` takes a scene file or a case directory made by ``macfsi case``.
+
+    Returns the scene, the run directory and whether it is the case directory itself.
+    """
+    from orchestrator.models.fsi import CHECKPOINT_DIR, CHECKPOINT_FILE
+
     target: Path = args.scene
+    if args.resume and not target.exists() and target.suffix != ".toml":
+        raise CommandError(f"run {target} --resume: {target} does not exist, so there is no "
+                           "run to resume")
     if target.is_dir():
         scene_file = target / "scene.toml"
         if not scene_file.exists():
-            raise SceneError(f"{target} is a directory without scene.toml (make one with macfsi case)")
-        out = args.out or target
-        return load_scene(scene_file, args.overrides), out, out == target and not args.overrides
-    if args.out is None:
-        raise SceneError("--out DIR is required when running a scene file")
-    return load_scene(target, args.overrides), args.out, False
+            raise CommandError(f"run {target}: the directory has no scene.toml, so it is not a "
+                               "case directory (make one with macfsi case)")
+        scene, out = load_scene(scene_file, args.overrides), args.out or target
+        existing = out == target and not args.overrides
+    elif args.out is None:
+        raise CommandError("run: --out DIR is required when running a scene file")
+    else:
+        scene, out, existing = load_scene(target, args.overrides), args.out, False
+    if args.resume and not out.is_dir():
+        raise CommandError(f"run --resume --out {out}: {out} does not exist, so there is no "
+                           "run to resume")
+    if args.resume and not (out / CHECKPOINT_DIR / CHECKPOINT_FILE).exists():
+        log.info("%s has no checkpoint: the run starts at step 0", out)
+    check_out_dir(out)
+    return scene, out, existing
 
 
 def cmd_case(args: argparse.Namespace) -> int:
     from orchestrator.models.fsi import write_case_dir
 
     scene = load_scene(args.scene, args.overrides)
+    check_out_dir(args.out)
     path = write_case_dir(scene, args.out)
     print(f"case written to {args.out}; run it with: bash {path}  (or macfsi run {args.out})")
     return 0
@@ -104,7 +165,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         result = run_scene(scene, out, resume=args.resume, progress=not args.quiet,
                            existing_case=existing)
-    except RunFailed as exc:
+    except (RunFailed, ParticipantError) as exc:
         print(f"macfsi: run failed: {exc}", file=sys.stderr)
         return 1
     s = result.summary
@@ -133,6 +194,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from orchestrator.workflows.sweep import POINTS_DIR, load_sweep, run_sweep
 
+    check_out_dir(args.out)
     sweep = load_sweep(args.sweep)
     where = (f"as Dask tasks on {args.scheduler}" if args.scheduler
              else f"{args.workers} at a time")
@@ -223,11 +285,20 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
+    from orchestrator.workflows.sweep import SweepError, SweepFileError
+
     try:
         return args.func(args)
     except SceneError as exc:
-        print(f"macfsi: invalid scene: {exc}", file=sys.stderr)
-        return 2
+        message = f"invalid scene: {exc}"
+    except SweepFileError as exc:
+        message = f"invalid sweep file: {exc}"
+    except SweepError as exc:
+        message = f"sweep: {exc}"
+    except CommandError as exc:
+        message = str(exc)
+    print(f"macfsi: {message}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":

@@ -5,6 +5,10 @@
 :mod:`orchestrator.models.slice`) or ``"auto"`` (the cheapest valid one, chosen by
 :func:`orchestrator.workflows.fidelity.choose_fidelity` from the Pi groups and the geometry; the
 choice and its reasons go into ``summary.json`` under ``"fidelity"``).
+
+Before any model runs, :func:`orchestrator.models.feasibility.check_feasible` refuses a
+scene whose dry cross-section closes or fails before the peak amplitude (seconds, where the
+run would take minutes to stop as ``closed``).
 """
 
 from __future__ import annotations
@@ -12,6 +16,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from orchestrator.coupling.participants import ParticipantError
+from orchestrator.models.feasibility import check_feasible
 from orchestrator.models.fsi import RunFailed, RunResult
 from orchestrator.outputs.summary import SUMMARY_FILE, write_summary
 from orchestrator.problem.scene import Scene
@@ -20,15 +26,26 @@ __all__ = ["RunFailed", "RunResult", "run_scene"]
 
 
 def run_scene(scene: Scene, out: str | Path, resume: bool = False, progress: bool = True,
-              existing_case: bool = False) -> RunResult:
+              existing_case: bool = False, check: bool = True) -> RunResult:
     """Run (or resume) ``scene`` in ``out`` with the model its fidelity names.
+
+    Parameters
+    ----------
+    check : bool
+        Run the up-front feasibility check first (a sweep has checked all its points).
 
     Raises
     ------
+    InfeasibleScene
+        (a :class:`~orchestrator.problem.scene.SceneError`) The dry cross-section closes or
+        fails before the peak amplitude; nothing is run or written.
     RunFailed
-        The run stopped (solver failure, coupling divergence, cavity closure); finished
+        The run stopped (solver failure, coupling divergence, cavity closure), also when a
+        participant failed outside the run's step loop (e.g. while setting up); finished
         steps and ``summary.json`` stay in ``out``.
     """
+    if check:
+        check_feasible(scene)
     fidelity = {"requested": scene.numerics.fidelity, "model": scene.numerics.fidelity}
     if scene.numerics.fidelity == "auto":
         from orchestrator.workflows.fidelity import choose_fidelity
@@ -49,6 +66,9 @@ def run_scene(scene: Scene, out: str | Path, resume: bool = False, progress: boo
     except RunFailed:
         _record_fidelity(Path(out), fidelity)
         raise
+    except ParticipantError as exc:  # failed before the run's driver could map it to a status
+        _record_fidelity(Path(out), fidelity)
+        raise RunFailed(f"{type(exc).__name__}: {exc}") from exc
     result.summary["fidelity"] = fidelity
     write_summary(result.out, result.summary)
     return result

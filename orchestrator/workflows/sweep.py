@@ -29,7 +29,10 @@ in ``[set]``, ``product`` or ``zip`` (each key in one place only), as may two de
     one factor multiplying ``tube.E``, ``matrix.G`` and ``fluid.mu`` together (applied
     after ``omega_mu``, so the point's omega * mu is ``scale * omega_mu``).
 
-Every point's scene is validated before anything runs; errors name the point and the key.
+Every point's scene is validated before anything runs, including the up-front feasibility
+check (:mod:`orchestrator.models.feasibility`: the dry cross-section must reach the point's
+peak amplitude; one ramp per distinct geometry, tube, matrix and mesh level, to the largest
+amplitude of the sweep); errors name the point and the key.
 
 Fidelity
 --------
@@ -107,8 +110,14 @@ FIGURES = ("efficiency", "energy_dissipated", "energy_input", "max_p_center", "m
 RESULT_TAIL = ("status", "reason", *FIGURES, "steps", "wall_time_s")
 
 
-class SweepError(SceneError):
-    """Invalid sweep file or sweep directory; the message names the point and the key."""
+class SweepError(Exception):
+    """A sweep cannot run: an unreachable or missing Dask scheduler, ``--workers`` < 1, or a
+    sweep directory made by another sweep. Not a scene error."""
+
+
+class SweepFileError(SweepError, ValueError):
+    """Invalid sweep file content: malformed, or an invalid point (the message names the
+    point and the key)."""
 
 
 @dataclass(frozen=True)
@@ -136,7 +145,7 @@ def _flatten(table: Mapping[str, Any], where: str, prefix: str = "") -> dict[str
         if isinstance(value, Mapping):
             out |= _flatten(value, where, f"{full}.")
         elif full in out:
-            raise SweepError(f"{where}: key {full} is given twice")
+            raise SweepFileError(f"{where}: key {full} is given twice")
         else:
             out[full] = value
     return out
@@ -145,26 +154,31 @@ def _flatten(table: Mapping[str, Any], where: str, prefix: str = "") -> dict[str
 def _axes(grid: Mapping[str, Any], path: Path) -> tuple[dict[str, list], dict[str, list]]:
     unknown = set(grid) - {"product", "zip"}
     if unknown:
-        raise SweepError(f"sweep file {path}: unknown [grid] entries {sorted(unknown)}; "
+        raise SweepFileError(f"sweep file {path}: unknown [grid] entries {sorted(unknown)}; "
                          "valid: product, zip")
     axes = {}
     for kind in ("product", "zip"):
         table = grid.get(kind, {})
         if not isinstance(table, Mapping):
-            raise SweepError(f"sweep file {path}: grid.{kind} must be a table of key = [values]")
+            raise SweepFileError(f"sweep file {path}: grid.{kind} must be a table of key = [values]")
         axes[kind] = _flatten(table, f"grid.{kind}")
         for key, values in axes[kind].items():
             if not isinstance(values, list) or not values:
-                raise SweepError(f"sweep file {path}: grid.{kind}.{key} = {values!r} must be a "
+                raise SweepFileError(f"sweep file {path}: grid.{kind}.{key} = {values!r} must be a "
                                  "non-empty list of values")
     lengths = {key: len(v) for key, v in axes["zip"].items()}
     if len(set(lengths.values())) > 1:
-        raise SweepError(f"sweep file {path}: the grid.zip lists have different lengths {lengths}")
+        raise SweepFileError(f"sweep file {path}: the grid.zip lists have different lengths {lengths}")
     return axes["product"], axes["zip"]
 
 
 def _param_text(params: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={v!r}" for k, v in params.items())
+
+
+def _point_text(pid: str, params: Mapping[str, Any]) -> str:
+    """How an error names a point: its id and grid values."""
+    return f"point {pid} ({_param_text(params) or 'no grid keys'})"
 
 
 def _positive(value: Any, key: str, unit: str) -> float:
@@ -207,43 +221,53 @@ def _read_toml(path: Path, what: str) -> dict:
     try:
         return tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise SweepError(f"{what} {path} does not exist") from None
+        raise SweepFileError(f"{what} {path} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{what} {path} is not valid TOML: {exc}") from None
+        raise SweepFileError(f"{what} {path} is not valid TOML: {exc}") from None
 
 
-def load_sweep(path: str | Path) -> Sweep:
+def load_sweep(path: str | Path, check: bool = True) -> Sweep:
     """Read a sweep file and validate the scene of every point (before any run).
+
+    Parameters
+    ----------
+    path : str or Path
+        The sweep file.
+    check : bool
+        Also run the feasibility check of every point
+        (:class:`~orchestrator.models.feasibility.FeasibilityCheck`; seconds per distinct
+        section, whatever the number of points).
 
     Raises
     ------
-    SweepError
-        A malformed sweep file, or an invalid point (the message names it and the key).
+    SweepFileError
+        A malformed sweep file, or an invalid or infeasible point (the message names it
+        and the key).
     """
     path = Path(path)
     data = _read_toml(path, "sweep file")
     unknown = set(data) - {"base", "name", "set", "grid"}
     if unknown:
-        raise SweepError(f"sweep file {path}: unknown keys {sorted(unknown)}; "
+        raise SweepFileError(f"sweep file {path}: unknown keys {sorted(unknown)}; "
                          "valid: base, name, set, grid")
     if not isinstance(data.get("base"), str):
-        raise SweepError(f"sweep file {path}: base = \"scene.toml\" (relative to the sweep "
+        raise SweepFileError(f"sweep file {path}: base = \"scene.toml\" (relative to the sweep "
                          "file) is required")
     base = _read_toml(path.parent / data["base"], f"sweep file {path}: base scene")
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name:
-        raise SweepError(f"sweep file {path}: name = {name!r} must be a non-empty string")
+        raise SweepFileError(f"sweep file {path}: name = {name!r} must be a non-empty string")
     fixed_table = data.get("set", {})
     grid = data.get("grid", {})
     if not isinstance(fixed_table, Mapping) or not isinstance(grid, Mapping):
-        raise SweepError(f"sweep file {path}: [set] and [grid] must be tables")
+        raise SweepFileError(f"sweep file {path}: [set] and [grid] must be tables")
     fixed = _flatten(fixed_table, "set")
     product, zipped = _axes(grid, path)
     seen: dict[str, str] = {}
     for where, keys in (("set", fixed), ("grid.product", product), ("grid.zip", zipped)):
         for key in keys:
             if key in seen:
-                raise SweepError(f"sweep file {path}: {key} is in both [{seen[key]}] and [{where}]")
+                raise SweepFileError(f"sweep file {path}: {key} is in both [{seen[key]}] and [{where}]")
             seen[key] = where
     keys = (*product, *zipped)
     zip_rows = list(zip(*zipped.values())) if zipped else [()]
@@ -255,9 +279,29 @@ def load_sweep(path: str | Path) -> Sweep:
         try:
             scene = resolve_point(base, fixed | params, f"{name}-{pid}")
         except SceneError as exc:
-            raise SweepError(f"point {pid} ({_param_text(params) or 'no grid keys'}): {exc}") from None
+            raise SweepFileError(f"{_point_text(pid, params)}: {exc}") from None
         points.append(SweepPoint(pid, params, scene))
+    if check:
+        _check_feasible(points)
     return Sweep(path, name, keys, fixed, tuple(points))
+
+
+def _check_feasible(points: list[SweepPoint]) -> None:
+    """Refuse the sweep at its first point whose dry section cannot reach its peak."""
+    from orchestrator.models.feasibility import FeasibilityCheck, InfeasibleScene
+
+    checker = FeasibilityCheck()
+    checker.prepare(p.scene for p in points)   # one ramp per section, to its largest |A/H|
+    refused = []
+    for p in points:
+        try:
+            checker.check(p.scene)
+        except InfeasibleScene as exc:
+            refused.append((p, exc))
+    if refused:
+        p, exc = refused[0]
+        more = f" ({len(refused) - 1} more points likewise)" if len(refused) > 1 else ""
+        raise SweepFileError(f"{_point_text(p.id, p.params)}: {exc}{more}")
 
 
 # ---------------------------------------------------------------------- files
@@ -375,7 +419,8 @@ def _run_summary(scene: Scene, case: Path, resume: bool) -> dict[str, Any]:
     from orchestrator.workflows.simulate import run_scene
 
     try:
-        return run_scene(scene, case, resume=resume, progress=False).summary
+        # check=False: load_sweep has checked every point's feasibility
+        return run_scene(scene, case, resume=resume, progress=False, check=False).summary
     except RunFailed as exc:
         try:
             summary = json.loads((case / "summary.json").read_text())
