@@ -84,15 +84,17 @@ scale = [1, 10, 0.5]
     ('[grid.zip]\n"fluid.mu" = [1.0, 2.0]\n"fluid.rho" = [900]\n', ["different lengths"]),
     ('[grid.product]\nomega_mu = [100]\n"fluid.mu" = [1.0]\n', ["omega_mu and fluid.mu"]),
 ])
-def test_invalid_points_are_rejected_before_any_run(tmp_path, body, words):
+def test_invalid_points_are_rejected_before_any_run(tmp_path, capsys, body, words):
     """An invalid value at one point stops the sweep before anything runs; the message
-    names the point and the key; `macfsi sweep` exits 2 and makes no case directory."""
+    names the point and the key; `macfsi sweep` exits 2 ("invalid sweep file") and makes
+    no case directory."""
     path = sweep_file(tmp_path, body)
     with pytest.raises(SweepError) as err:
         load_sweep(path)
     for w in words:
         assert w in str(err.value)
     assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    assert capsys.readouterr().err.startswith("macfsi: invalid sweep file: ")
     assert not (tmp_path / "out").exists()
 
 
@@ -141,7 +143,8 @@ def unused_address():
 def test_unreachable_scheduler_stops_the_sweep_before_any_point(tmp_path, monkeypatch, capsys):
     """Nothing listens at the scheduler address: SweepError naming the address once the
     connect timeout (1 s here) has passed, before any point runs or anything is written;
-    `macfsi sweep --scheduler ADDRESS` exits 2 with the address on stderr."""
+    `macfsi sweep --scheduler ADDRESS` exits 2 with the address on stderr, as a sweep
+    error (not "invalid scene": the scene is fine)."""
     address = unused_address()
     s = load_sweep(sweep_file(tmp_path, '[grid.product]\n"fluid.mu" = [2.0, 4.5]\n'))
     calls = []
@@ -154,7 +157,9 @@ def test_unreachable_scheduler_stops_the_sweep_before_any_point(tmp_path, monkey
     monkeypatch.setattr(sweep_module, "CONNECT_TIMEOUT_S", 1.0)
     path = sweep_file(tmp_path, "")
     assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--scheduler", address]) == 2
-    assert address in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert address in err and "invalid scene" not in err
+    assert err.splitlines()[-1].startswith(f"macfsi: sweep: --scheduler {address}: cannot connect")
     assert not (tmp_path / "o").exists()
 
 
