@@ -52,9 +52,11 @@ def test_auto_run_records_the_choice_in_summary(tmp_path):
 
 
 def test_failed_auto_run_still_records_the_choice(tmp_path):
-    """A run that stops (side-wall closure at A/H = -0.04) keeps the fidelity record too."""
+    """A run that stops (side-wall closure at A/H = -0.02, measured: at the exit in step 10,
+    before the peak; A/H = -0.04 is refused up front, the dry section closes at -0.0246)
+    keeps the fidelity record too."""
     with pytest.raises(RunFailed, match="closure"):
         run_scene(scene("numerics.mesh=draft", "numerics.steps_per_cycle=24",
-                        "loading.amplitude_ratio=-0.04"), tmp_path, progress=False)
+                        "loading.amplitude_ratio=-0.02"), tmp_path, progress=False)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "closed" and summary["fidelity"]["model"] == "slice"
