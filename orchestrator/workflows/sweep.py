@@ -155,7 +155,7 @@ def _axes(grid: Mapping[str, Any], path: Path) -> tuple[dict[str, list], dict[st
     unknown = set(grid) - {"product", "zip"}
     if unknown:
         raise SweepFileError(f"sweep file {path}: unknown [grid] entries {sorted(unknown)}; "
-                         "valid: product, zip")
+                             "valid: product, zip")
     axes = {}
     for kind in ("product", "zip"):
         table = grid.get(kind, {})
@@ -165,7 +165,7 @@ def _axes(grid: Mapping[str, Any], path: Path) -> tuple[dict[str, list], dict[st
         for key, values in axes[kind].items():
             if not isinstance(values, list) or not values:
                 raise SweepFileError(f"sweep file {path}: grid.{kind}.{key} = {values!r} must be a "
-                                 "non-empty list of values")
+                                     "non-empty list of values")
     lengths = {key: len(v) for key, v in axes["zip"].items()}
     if len(set(lengths.values())) > 1:
         raise SweepFileError(f"sweep file {path}: the grid.zip lists have different lengths {lengths}")
@@ -249,10 +249,10 @@ def load_sweep(path: str | Path, check: bool = True) -> Sweep:
     unknown = set(data) - {"base", "name", "set", "grid"}
     if unknown:
         raise SweepFileError(f"sweep file {path}: unknown keys {sorted(unknown)}; "
-                         "valid: base, name, set, grid")
+                             "valid: base, name, set, grid")
     if not isinstance(data.get("base"), str):
         raise SweepFileError(f"sweep file {path}: base = \"scene.toml\" (relative to the sweep "
-                         "file) is required")
+                             "file) is required")
     base = _read_toml(path.parent / data["base"], f"sweep file {path}: base scene")
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name:
