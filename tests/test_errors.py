@@ -13,7 +13,7 @@ import pytest
 from orchestrator.coupling.participants import SolidFailed
 from orchestrator.models import feasibility
 from orchestrator.models.feasibility import FeasibilityCheck, InfeasibleScene, dry_ramp
-from orchestrator.models.fsi import CLOSURE_LIMIT, RunFailed
+from orchestrator.models.driver import CLOSURE_LIMIT, RunFailed
 from orchestrator.models.slice import CrossSectionModel
 from orchestrator.problem.mesh import build_meshes
 from orchestrator.problem.scene import SceneError, load_scene

@@ -5,7 +5,7 @@ before the load peak can only stop badly, after minutes of coupled steps. This c
 the **dry** cross-section (cavity pressure 0, :class:`~orchestrator.models.slice.CrossSectionModel`
 on the scene's mesh level) from rest towards the peak top displacement ``scene.amplitude``
 and stops at the first increment that fails or whose side-wall closure reaches
-:data:`~orchestrator.models.fsi.CLOSURE_LIMIT`; the amplitude ratio A/H where that happens
+:data:`~orchestrator.models.driver.CLOSURE_LIMIT`; the amplitude ratio A/H where that happens
 is interpolated linearly within the increment.
 
 Why the dry section: the exit section of a wet run is at p = 0, so it deforms like the dry
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Iterable
 
 from orchestrator.coupling.participants import SolidFailed
-from orchestrator.models.fsi import CLOSURE_LIMIT
+from orchestrator.models.driver import CLOSURE_LIMIT
 from orchestrator.models.slice import CrossSectionModel
 from orchestrator.problem.fields import SceneError
 from orchestrator.problem.mesh import build_section_meshes

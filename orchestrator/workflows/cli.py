@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 
 from orchestrator.coupling.participants import ParticipantError
+from orchestrator.outputs.layout import SUMMARY_FILE
 from orchestrator.problem.scene import Scene, SceneError, describe_keys, load_scene
 
 log = logging.getLogger("macfsi")
@@ -122,7 +123,7 @@ def _scene_or_case(args: argparse.Namespace) -> tuple[Scene, Path, bool]:
 
     Returns the scene, the run directory and whether it is the case directory itself.
     """
-    from orchestrator.models.fsi import CHECKPOINT_DIR, CHECKPOINT_FILE
+    from orchestrator.outputs.layout import checkpoint_path
 
     target: Path = args.scene
     if args.resume and not target.exists() and target.suffix != ".toml":
@@ -142,7 +143,7 @@ def _scene_or_case(args: argparse.Namespace) -> tuple[Scene, Path, bool]:
     if args.resume and not out.is_dir():
         raise CommandError(f"run --resume --out {out}: {out} does not exist, so there is no "
                            "run to resume")
-    if args.resume and not (out / CHECKPOINT_DIR / CHECKPOINT_FILE).exists():
+    if args.resume and not checkpoint_path(out).exists():
         log.info("%s has no checkpoint: the run starts at step 0", out)
     check_out_dir(out)
     return scene, out, existing
@@ -185,7 +186,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         print(f"{s['steps']} steps, {s['mean_coupling_iterations']:.2f} coupling iterations per "
               f"step, {s['wall_time_s']:.0f} s")
-    print(f"summary: {out / 'summary.json'}\nhistory: {result.history_path}")
+    print(f"summary: {out / SUMMARY_FILE}\nhistory: {result.history_path}")
     if fidelity.get("model", "3d") == "3d":
         print(f"ParaView: {out / 'fluid' / 'case.foam'} and {out / 'solid.pvd'}")
     return 0

@@ -17,8 +17,8 @@ import json
 from pathlib import Path
 
 from orchestrator.coupling.participants import ParticipantError
+from orchestrator.models.driver import RunFailed, RunResult
 from orchestrator.models.feasibility import check_feasible
-from orchestrator.models.fsi import RunFailed, RunResult
 from orchestrator.outputs.summary import SUMMARY_FILE, write_summary
 from orchestrator.problem.scene import Scene
 

@@ -94,6 +94,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
 
+from orchestrator.outputs.layout import SUMMARY_FILE, checkpoint_path
 from orchestrator.problem.scene import Scene, SceneError, scene_from_dict, scene_to_dict, set_key
 from orchestrator.problem.units import to_si
 
@@ -415,7 +416,7 @@ def _point_lock(case: Path) -> Iterator[bool]:
 
 
 def _run_summary(scene: Scene, case: Path, resume: bool) -> dict[str, Any]:
-    from orchestrator.models.fsi import RunFailed
+    from orchestrator.models.driver import RunFailed
     from orchestrator.workflows.simulate import run_scene
 
     try:
@@ -423,7 +424,7 @@ def _run_summary(scene: Scene, case: Path, resume: bool) -> dict[str, Any]:
         return run_scene(scene, case, resume=resume, progress=False, check=False).summary
     except RunFailed as exc:
         try:
-            summary = json.loads((case / "summary.json").read_text())
+            summary = json.loads((case / SUMMARY_FILE).read_text())
         except (OSError, ValueError):
             summary = {}
         if summary.get("status", "finished") == "finished":
@@ -626,7 +627,7 @@ def _run_sweep(sweep: Sweep, out: Path, workers: int, progress: bool,
     for p in sweep.points:
         if p.id not in skipped:
             case = out.resolve() / POINTS_DIR / p.id   # absolute: workers' cwd may differ
-            tasks.append((p, str(case), (case / "checkpoint" / "state.npz").exists()))
+            tasks.append((p, str(case), checkpoint_path(case).exists()))
 
     def write() -> None:
         ordered = [rows[p.id] for p in sweep.points if p.id in rows]
