@@ -148,6 +148,10 @@ class SolidParticipant(Protocol):
         """History fields of the accepted state (see orchestrator.outputs.history.COLUMNS)."""
         ...
 
+    def point_data(self) -> dict[str, np.ndarray]:
+        """Nodal fields of the accepted state for the VTU series (e.g. ``displacement``)."""
+        ...
+
     def restart_token(self) -> dict[str, np.ndarray]:
         """The accepted state as arrays (for a checkpoint)."""
         ...

@@ -27,7 +27,8 @@ def save_checkpoint(run_dir: str | Path, arrays: Mapping[str, np.ndarray], meta:
     folder.mkdir(parents=True, exist_ok=True)
     text = json.dumps(dict(meta), default=float)
     tmp = folder / ("tmp." + CHECKPOINT_FILE)
-    np.savez(tmp, **{_META: np.array(text)}, **dict(arrays))
+    payload: dict[str, Any] = {**arrays, _META: np.array(text)}
+    np.savez(tmp, **payload)
     os.replace(tmp, folder / CHECKPOINT_FILE)
     tmp_meta = folder / ("tmp." + CHECKPOINT_META)
     tmp_meta.write_text(text + "\n")

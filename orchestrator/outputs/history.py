@@ -76,7 +76,7 @@ class History:
             w.writerows({k: _fmt(r.get(k)) for k in self.columns} for r in rows)
         os.replace(tmp, self.path)
 
-    def append(self, row: Mapping[str, float]) -> None:
+    def append(self, row: Mapping[str, float | None]) -> None:
         """Append one row and force it to disk."""
         unknown = set(row) - set(self.columns)
         if unknown:
