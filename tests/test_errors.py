@@ -6,6 +6,7 @@ Reference figures (default geometry, measured): the dry cross-section's side wal
 (fine); at A/H = -0.0125 the closure is 0.459 (coarse).
 """
 
+import json
 from pathlib import Path
 
 import pytest
@@ -166,11 +167,14 @@ def test_sweep_errors_are_not_scene_errors():
 
 def test_a_participant_failure_outside_the_step_loop_is_a_run_failure(tmp_path, monkeypatch):
     """A SolidFailed raised while a model sets up (not mapped to a status by its driver)
-    reaches the caller as RunFailed naming the class and the message."""
+    reaches the caller as RunFailed naming the class and the message, with status
+    solid_failed in the exception and in summary.json."""
     def broken(*args, **kwargs):
         raise SolidFailed("section solve at v = -0.0008 m, p = 0 Pa: no convergence after 4 cuts")
 
     monkeypatch.setattr("orchestrator.models.slice.run_slice", broken)
     s = scene("numerics.mesh=draft", "numerics.fidelity=slice")
-    with pytest.raises(RunFailed, match="SolidFailed: section solve at v = -0.0008 m"):
+    with pytest.raises(RunFailed, match="SolidFailed: section solve at v = -0.0008 m") as err:
         simulate.run_scene(s, tmp_path / "run", progress=False)
+    assert err.value.status == "solid_failed"
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "solid_failed"

@@ -57,7 +57,19 @@ RUN_COLUMNS = ("step", "t", "omega_t", "top_displacement", "strain", "stress_avg
 
 
 class RunFailed(RuntimeError):
-    """A run stopped; the message says what happened, when, and where the logs are."""
+    """A run stopped; the message says what happened, when, and where the logs are.
+
+    Attributes
+    ----------
+    status : str
+        One of :data:`STATUSES` other than ``finished``.
+    """
+
+    def __init__(self, message: str, status: str):
+        if status not in STATUSES or status == "finished":
+            raise ValueError(f"RunFailed status {status!r} is not one of {', '.join(STATUSES[1:])}")
+        super().__init__(message)
+        self.status = status
 
 
 class CavityClosed(RunFailed):
@@ -73,7 +85,7 @@ class CavityClosed(RunFailed):
     """
 
     def __init__(self, message: str, details: dict):
-        super().__init__(message)
+        super().__init__(message, "closed")
         self.details = details
 
 
@@ -195,7 +207,7 @@ def run_steps(model: Stepper, progress: bool = True) -> RunResult:
         message = f"{reason}\n{'; '.join(where)}"
         if failure is not None:
             raise CavityClosed(message, closed_at or {}) from failure
-        raise RunFailed(message)
+        raise RunFailed(message, status)
     return RunResult(model.out, summary, model.history.path, model.timers)
 
 

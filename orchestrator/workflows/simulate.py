@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from orchestrator.coupling.participants import ParticipantError
+from orchestrator.coupling.participants import FluidFailed, ParticipantError
 from orchestrator.models.driver import RunFailed, RunResult
 from orchestrator.models.feasibility import check_feasible
 from orchestrator.outputs.summary import SUMMARY_FILE, write_summary
@@ -67,8 +67,11 @@ def run_scene(scene: Scene, out: str | Path, resume: bool = False, progress: boo
         _record_fidelity(Path(out), fidelity)
         raise
     except ParticipantError as exc:  # failed before the run's driver could map it to a status
-        _record_fidelity(Path(out), fidelity)
-        raise RunFailed(f"{type(exc).__name__}: {exc}") from exc
+        status = "fluid_failed" if isinstance(exc, FluidFailed) else "solid_failed"
+        reason = f"{type(exc).__name__}: {exc} (while setting up the run)"
+        Path(out).mkdir(parents=True, exist_ok=True)
+        write_summary(Path(out), {"status": status, "reason": reason, "fidelity": fidelity})
+        raise RunFailed(f"{reason}\nsummary: {Path(out) / SUMMARY_FILE}", status) from exc
     result.summary["fidelity"] = fidelity
     write_summary(result.out, result.summary)
     return result

@@ -428,7 +428,7 @@ def _run_summary(scene: Scene, case: Path, resume: bool) -> dict[str, Any]:
         except (OSError, ValueError):
             summary = {}
         if summary.get("status", "finished") == "finished":
-            summary = {"status": "failed", "reason": str(exc)}
+            summary = {"status": exc.status, "reason": str(exc)}
         return summary
 
 
