@@ -200,3 +200,29 @@ def test_closing_side_walls_stop_as_closed_before_the_fluid_sees_the_limit(tmp_p
     assert at["z"] == pytest.approx(s.geometry.tube_half_length)
     assert out["closure_max"] < CLOSURE_LIMIT and out["steps"] == 2
 
+
+
+def test_the_predictor_drops_its_order_rather_than_extrapolate_past_the_limit(tmp_path):
+    """Accepted side walls at 0, 40 and 80 % closure extrapolate quadratically (and
+    linearly) to 120 %: the predictor falls back to the last accepted wall (order 0).
+    A last accepted wall at the limit itself stops the step as closed (stage predictor)."""
+    from orchestrator.models.driver import CavityClosed
+
+    s = scene("numerics.cycles=0.5")
+    run = squeeze_film_run(s, tmp_path)
+    side = run.solid.cell.side_wall
+    x0 = run.solid.cell._side_x0[:, 0]
+
+    def wall(closure):
+        u = np.zeros((len(run.solid.nodes), 3))
+        u[side, 0] = -closure * x0
+        return u
+
+    run.previous = [wall(0.0), wall(0.4), wall(0.8)]
+    np.testing.assert_array_equal(run._predictor(), wall(0.8).ravel())
+    run.previous = [wall(0.1), wall(0.2), wall(0.3)]
+    np.testing.assert_allclose(run._predictor(), wall(0.4).ravel(), rtol=1e-12)  # quadratic = linear here
+    run.previous = [wall(0.9), wall(0.96)]
+    with pytest.raises(CavityClosed) as err:
+        run._predictor()
+    assert err.value.details["stage"] == "predictor" and err.value.status == "closed"
