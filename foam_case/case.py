@@ -125,10 +125,11 @@ class CaseConfig:
         gap) when the wall jumps there from rest, at 0.84-0.87 when it closes in 10-30
         steps; with ``uniform`` diffusivity a gap closing evenly reaches 0.97, but a wall
         bulged to 86 % at the exit (80 % one layer in) folds cells next to it.
-        ``harmonic``: the runner computes every point's displacement itself, the
-        trilinear finite-element harmonic extension of the wall displacement over the
-        undeformed mesh (symmetry-plane and outlet points keep their normal component
-        zero; exact for a wall moving linearly in space), and hands it to OpenFOAM as the
+        ``harmonic``: the caller gives every point's displacement (the runner's
+        ``mesh_motion`` callable; the orchestrator's is the trilinear finite-element
+        harmonic extension of the wall displacement over the undeformed mesh, with
+        symmetry-plane and outlet points keeping their normal component zero, exact for a
+        wall moving linearly in space), and the runner hands it to OpenFOAM as the
         motion solver's reference points (``<t_n>/polyMesh/points0``) with zero
         ``pointDisplacement``: the mesh lands exactly on those points. The same bulged
         wall at 86 % then keeps 0.11 of its smallest corner Jacobian (1 - 0.86 = 0.14

@@ -22,7 +22,9 @@ __all__ = [
     "PolyMesh",
     "box_mesh",
     "cell_volumes",
+    "corner_jacobians",
     "face_geometry",
+    "inverted_corners",
     "patch_point_order",
     "read_polymesh",
     "write_polymesh",
@@ -70,6 +72,31 @@ def cell_volumes(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
     c = (p + q + mid[:, None]) / 3.0
     flux = np.einsum("fkd,fkd->f", s, c).reshape(len(cells), 6)
     return flux.sum(axis=1) / 3.0
+
+
+#: Corner i of a VTK/OpenFOAM hexahedron and its three edge neighbours, right-handed.
+_HEX_CORNERS = np.array([[0, 1, 3, 4], [1, 2, 0, 5], [2, 3, 1, 6], [3, 0, 2, 7],
+                         [4, 7, 5, 0], [5, 4, 6, 1], [6, 5, 7, 2], [7, 6, 4, 3]])
+
+
+def corner_jacobians(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Triple product of the three edges at each corner of hexahedra (M, 8), m^3.
+
+    All positive for a valid hexahedron in VTK/OpenFOAM order.
+    """
+    x = points[cells]
+    e = x[:, _HEX_CORNERS[:, 1:], :] - x[:, _HEX_CORNERS[:, :1], :]  # (M, 8, 3 edges, 3)
+    return np.einsum("mci,mci->mc", e[:, :, 0], np.cross(e[:, :, 1], e[:, :, 2]))
+
+
+def inverted_corners(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Cells with a corner whose three edges are not right-handed (triple product <= 0).
+
+    A hexahedron can keep a positive volume with a folded corner; OpenFOAM then still
+    runs, but its face-pyramid decomposition is broken and the flow field is garbage
+    (seen: centre pressure -3e119 Pa on a wall that had folded two corners near the exit).
+    """
+    return np.flatnonzero((corner_jacobians(points, cells) <= 0).any(axis=1))
 
 
 def patch_point_order(quads: np.ndarray) -> np.ndarray:

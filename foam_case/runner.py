@@ -3,16 +3,18 @@
 Every :meth:`FoamRunner.step` restarts OpenFOAM from the time directory of t_n, whose
 ``polyMesh/points``, ``meshPhi``, ``U_0``, ``Uf_0`` and ``V0`` make the restart exact.
 Only ``t_n/pointDisplacement`` (the wall values) and ``system/controlDict`` change between
-Picard iterations; the output directory t_n+dt is removed before each run because a stale
-one makes OpenFOAM silently run zero steps.
+Picard iterations (and, with a given mesh motion, ``t_n/polyMesh/points0``); the output
+directory t_n+dt is removed before each run because a stale one makes OpenFOAM silently
+run zero steps.
 
-With ``CaseConfig.mesh_motion = "harmonic"`` the runner moves the mesh itself: it computes
-every point's position at t_n+dt (:class:`HarmonicExtension` of the wall displacement),
-checks that no cell inverts or folds (before OpenFOAM runs), and writes the points as
-``t_n/polyMesh/points0``, the motion solver's reference, with zero ``pointDisplacement``.
-OpenFOAM's ``displacementLaplacian`` then moves nothing relative to that reference, so the
-mesh at t_n+dt is exactly those points (``points0`` is read from the latest time directory
-that has one; it is written afresh before every run and removed from kept directories).
+With ``CaseConfig.mesh_motion = "harmonic"`` the caller moves the mesh: the runner gets a
+``mesh_motion`` callable (every point's displacement from the wall's; the orchestrator's is
+a finite-element harmonic extension), checks that no cell of the moved mesh inverts or
+folds (before OpenFOAM runs), and writes its points as ``t_n/polyMesh/points0``, the motion
+solver's reference, with zero ``pointDisplacement``. OpenFOAM's ``displacementLaplacian``
+then moves nothing relative to that reference, so the mesh at t_n+dt is exactly those
+points (``points0`` is read from the latest time directory that has one; it is written
+afresh before every run and removed from kept directories).
 """
 
 from __future__ import annotations
@@ -23,22 +25,25 @@ import os
 import shutil
 import subprocess
 import time as _time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from . import layout
 from .case import CaseConfig, FoamCase, open_case, write_control_dict, write_field
 from .errors import FoamFatalError, MissingOutputError, NegativeCellVolumeError, StepNotRunError, check_log
 from .foamfile import FoamHeader, Uniform, read_foam, write_foam
-from .mesh import HexMesh, cell_volumes, face_geometry
+from .mesh import HexMesh, cell_volumes, face_geometry, inverted_corners
 
-__all__ = ["FoamRunner", "StepResult"]
+__all__ = ["FoamRunner", "MeshMotion", "StepResult"]
 
 log = logging.getLogger(__name__)
+
+#: Mesh motion given to the runner: (P, 3) wall displacement, m, in ``wall_point_ids`` order
+#: -> (N, 3) displacement of every mesh point from the initial mesh, m.
+MeshMotion = Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,24 +95,6 @@ class StepResult:
     wall_time: float
 
 
-#: Corner i of a VTK/OpenFOAM hexahedron and its three edge neighbours, right-handed.
-_HEX_CORNERS = np.array([[0, 1, 3, 4], [1, 2, 0, 5], [2, 3, 1, 6], [3, 0, 2, 7],
-                         [4, 7, 5, 0], [5, 4, 6, 1], [6, 5, 7, 2], [7, 6, 4, 3]])
-
-
-def inverted_corners(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """Cells with a corner whose three edges are not right-handed (triple product <= 0).
-
-    A hexahedron can keep a positive volume with a folded corner; OpenFOAM then still
-    runs, but its face-pyramid decomposition is broken and the flow field is garbage
-    (seen: centre pressure -3e119 Pa on a wall that had folded two corners near the exit).
-    """
-    x = points[cells]
-    e = x[:, _HEX_CORNERS[:, 1:], :] - x[:, _HEX_CORNERS[:, :1], :]  # (M, 8, 3 edges, 3)
-    triple = np.einsum("mci,mci->mc", e[:, :, 0], np.cross(e[:, :, 1], e[:, :, 2]))
-    return np.flatnonzero((triple <= 0).any(axis=1))
-
-
 def _check_cells(points: np.ndarray, cells: np.ndarray, when: str, case_dir: Path,
                  log_path: Path | None) -> None:
     """Raise :class:`NegativeCellVolumeError` if a cell has volume <= 0 or a folded corner."""
@@ -124,77 +111,6 @@ def _check_cells(points: np.ndarray, cells: np.ndarray, when: str, case_dir: Pat
             f"{len(folded)} cells with an inverted corner {when} (first: cell {folded[0]})",
             case_dir, log_path,
         )
-
-
-def _hex_laplacian(points: np.ndarray, hexes: np.ndarray) -> sp.csr_matrix:
-    """Stiffness matrix of the 3D Laplacian with trilinear hexahedra (2 x 2 x 2 Gauss)."""
-    ref = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
-                    [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], dtype=float)
-    x = points[hexes]  # (M, 8, 3)
-    ke = np.zeros((len(hexes), 8, 8))
-    g = 1.0 / np.sqrt(3.0)
-    for q in ref * g:
-        f = 1.0 + ref * q  # (8, 3): the three 1D factors of each node's shape function
-        dn = np.stack([0.125 * ref[:, a] * np.prod(np.delete(f, a, axis=1), axis=1)
-                       for a in range(3)])  # (3, 8): d N_n / d xi_a
-        jac = np.einsum("an,mnd->mad", dn, x)  # (M, 3, 3): d x_d / d xi_a
-        inv = np.linalg.inv(jac)
-        grad = np.einsum("mda,an->mnd", inv, dn)  # (M, 8, 3): d N_n / d x_d
-        ke += np.einsum("mnd,mkd->mnk", grad, grad) * np.abs(np.linalg.det(jac))[:, None, None]
-    rows = np.repeat(hexes, 8, axis=1).ravel()
-    cols = np.tile(hexes, (1, 8)).ravel()
-    n = len(points)
-    return sp.csr_matrix((ke.ravel(), (rows, cols)), shape=(n, n))
-
-
-class HarmonicExtension:
-    """Every mesh point's displacement from the wall's: harmonic, by trilinear elements.
-
-    Each component solves Laplace's equation on the undeformed mesh with the wall
-    displacement on the wall points and zero on the points of planes that hold it
-    (symmetry planes and outlets: their normal component); elsewhere on the boundary
-    the normal derivative is zero. Trilinear elements reproduce a displacement that is
-    linear in space exactly, so a gap closing uniformly shrinks every cell across it in
-    proportion. The three matrices are factorised once (SuperLU, minimum-degree order on
-    the symmetric pattern; measured: 3 x 7 s for the 53k points of the fine cavity mesh,
-    then 0.5 s per call).
-
-    Parameters
-    ----------
-    points : (N, 3) undeformed points (m).
-    cells : (M, 8) hexahedra.
-    wall_ids : (P,) sorted point ids of the moving wall.
-    planes : list of (point ids, axis)
-        Points whose ``axis`` component is zero (each plane normal to a coordinate axis).
-    """
-
-    def __init__(self, points: np.ndarray, cells: np.ndarray, wall_ids: np.ndarray,
-                 planes: list[tuple[np.ndarray, int]]) -> None:
-        stiffness = _hex_laplacian(np.asarray(points, float), np.asarray(cells)).tocsr()
-        self.n, self.wall_ids = len(points), np.asarray(wall_ids)
-        self._parts = []
-        for axis in range(3):
-            fixed = np.zeros(self.n, bool)
-            fixed[self.wall_ids] = True
-            for ids, plane_axis in planes:
-                if plane_axis == axis:
-                    fixed[ids] = True
-            free = np.flatnonzero(~fixed)
-            fixed_ids = np.flatnonzero(fixed)
-            solve = (spla.splu(stiffness[free][:, free].tocsc(), permc_spec="MMD_AT_PLUS_A").solve
-                     if free.size else None)
-            self._parts.append((free, fixed_ids, stiffness[free][:, fixed_ids], solve))
-
-    def __call__(self, wall_displacement: np.ndarray) -> np.ndarray:
-        """(N, 3) displacement of every point for the (P, 3) wall displacement (m)."""
-        out = np.zeros((self.n, 3))
-        for axis, (free, fixed_ids, k_fd, solve) in enumerate(self._parts):
-            values = np.zeros(self.n)
-            values[self.wall_ids] = wall_displacement[:, axis]  # planes stay 0 (wall wins)
-            if solve is not None:
-                values[free] = solve(-(k_fd @ values[fixed_ids]))
-            out[:, axis] = values
-        return out
 
 
 def _time_dirs(case_dir: Path) -> dict[str, float]:
@@ -229,9 +145,12 @@ class FoamRunner:
     Parameters
     ----------
     case : FoamCase
-        From :func:`foam_case.case.write_case`.
+        From :func:`foam_case.case.write_case` or :func:`foam_case.case.open_case`.
     timeout : float, optional
         Seconds allowed per OpenFOAM run.
+    mesh_motion : MeshMotion, optional
+        Every mesh point's displacement from the wall's (see :data:`MeshMotion`). Required
+        with ``case.config.mesh_motion == "harmonic"`` (a moving wall), not allowed otherwise.
 
     Attributes
     ----------
@@ -241,7 +160,8 @@ class FoamRunner:
         Input point ids of the moving wall, the order of displacements and point results.
     """
 
-    def __init__(self, case: FoamCase, timeout: float | None = None) -> None:
+    def __init__(self, case: FoamCase, timeout: float | None = None,
+                 mesh_motion: MeshMotion | None = None) -> None:
         self.case = case
         self.case_dir = case.case_dir
         self.timeout = timeout
@@ -262,28 +182,25 @@ class FoamRunner:
             self._exit_cell = int(exit_cells[np.argmin(np.linalg.norm(centres[exit_cells, :2], axis=1))])
         else:
             self._exit_cell = -1
-        self._extension: HarmonicExtension | None = None
         cfg = case.config
-        if cfg.moving and cfg.mesh_motion == "harmonic":
-            planes = []
-            for name in cfg.patches_with("symmetry") + cfg.patches_with("outlet") + cfg.patches_with("inlet"):
-                faces = poly.patch_faces(name)
-                _, area = face_geometry(mesh.points, faces)
-                n = area.sum(axis=0)
-                axis = int(np.argmax(np.abs(n)))
-                if np.abs(n[axis]) < (1 - 1e-9) * np.linalg.norm(n):
-                    raise ValueError(f"mesh_motion 'harmonic': patch {name!r} is not a plane normal "
-                                     "to a coordinate axis")
-                planes.append((np.unique(faces), axis))
-            self._extension = HarmonicExtension(mesh.points, mesh.cells, case.wall_point_ids, planes)
+        given = cfg.moving and cfg.mesh_motion == "harmonic"  # the caller moves the mesh
+        if given and mesh_motion is None:
+            raise ValueError("FoamRunner: CaseConfig.mesh_motion 'harmonic' needs a mesh_motion callable "
+                             "(every point's displacement from the wall's)")
+        if mesh_motion is not None and not given:
+            raise ValueError("FoamRunner: mesh_motion given, but the case takes none (that needs a "
+                             f"moving_wall patch and CaseConfig.mesh_motion 'harmonic', got {cfg.mesh_motion!r})")
+        self.mesh_motion = mesh_motion
 
     @classmethod
-    def attach(cls, case_dir: str | Path, mesh: HexMesh, config: CaseConfig, timeout: float | None = None) -> FoamRunner:
+    def attach(cls, case_dir: str | Path, mesh: HexMesh, config: CaseConfig, timeout: float | None = None,
+               mesh_motion: MeshMotion | None = None) -> FoamRunner:
         """Runner for a case directory written before (e.g. to resume a run); writes nothing.
 
         It starts at t = 0; call :meth:`resume` to continue from a later accepted time.
+        ``timeout`` and ``mesh_motion`` as for the constructor.
         """
-        return cls(open_case(case_dir, mesh, config), timeout)
+        return cls(open_case(case_dir, mesh, config), timeout, mesh_motion)
 
     def resume(self, time_name: str, step_index: int) -> None:
         """Continue from the accepted time directory ``time_name`` after ``step_index`` steps.
@@ -359,7 +276,7 @@ class FoamRunner:
             self._kept.add(self.time_name)
         if old not in self._kept:
             self._remove_time(old)
-        elif self._extension is not None:
+        elif self.mesh_motion is not None:
             # A kept directory keeps OpenFOAM's own polyMesh only.
             (self.case_dir / old / "polyMesh" / "points0").unlink(missing_ok=True)
             try:
@@ -383,12 +300,26 @@ class FoamRunner:
             raise ValueError(f"step: wall_displacement must be finite with shape ({n}, 3), got {d.shape}")
         return d
 
+    def _moved(self, d: np.ndarray) -> np.ndarray:
+        """Every point's displacement (N, 3), m, from the caller's mesh motion, checked."""
+        u = np.asarray(self.mesh_motion(d), dtype=float)
+        shape = self.case.mesh.points.shape
+        if u.shape != shape or not np.all(np.isfinite(u)):
+            raise ValueError(f"step: mesh_motion must return finite displacements of shape {shape}, "
+                             f"got {u.shape}")
+        # A motion made for another mesh or wall would move the wall elsewhere than asked.
+        miss = np.abs(u[self.wall_point_ids] - d).max(initial=0.0)
+        if miss > 1e-9 * np.abs(d).max(initial=0.0):
+            raise ValueError(f"step: mesh_motion moves the wall points {miss:.3g} m away from "
+                             "the wall displacement asked for")
+        return u
+
     def _write_wall_displacement(self, d: np.ndarray, t_end: float) -> None:
         path = self.case_dir / self.time_name / layout.POINT_DISPLACEMENT
         f = read_foam(path)
-        if self._extension is not None:
+        if self.mesh_motion is not None:
             # The motion solver's reference points are the target mesh; it moves nothing.
-            target = self.case.mesh.points + self._extension(d)
+            target = self.case.mesh.points + self._moved(d)
             _check_cells(target, self.case.mesh.cells,
                          f"in the mesh for t = {t_end:.15g} (OpenFOAM not run)", self.case_dir, None)
             folder = self.case_dir / self.time_name / "polyMesh"

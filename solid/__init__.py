@@ -2,7 +2,8 @@
 
 Works on a given mesh passed as plain arrays (SI units: m, Pa, kg/m^3, s); does
 not import ``foam_case`` or ``orchestrator``. Trilinear hexes with 2x2x2 Gauss
-points; Saint Venant-Kirchhoff (plain Q1) and Neo-Hookean (Q1/P0 mean
+points (the one trilinear kernel of the project: ``hex_jacobians``, ``hex_gradients``,
+``hex_volumes``); Saint Venant-Kirchhoff (plain Q1) and Neo-Hookean (Q1/P0 mean
 dilatation, locking-free); Newton with line search and load-increment cutting;
 quasi-static or implicit dynamics (Newmark / generalized-alpha); MKL PARDISO
 with a scipy fallback.
@@ -26,7 +27,7 @@ Example::
 from .linalg import LinearSolver, pardiso_available
 from .loads import DeadTraction, FacetSet, FollowerPressure, Loads
 from .materials import Material, NeoHookean, SaintVenantKirchhoff
-from .model import SolidModel, node_dofs
+from .model import SolidModel, hex_gradients, hex_jacobians, hex_volumes, node_dofs
 from . import outputs as _outputs
 from .outputs import *  # noqa: F403 - the output functions, listed in outputs.__all__
 from .solvers import DynamicOptions, DynamicSolver, NewtonOptions, SolveInfo, StaticSolver
@@ -38,6 +39,9 @@ __all__ = [
     "NeoHookean",
     "SolidModel",
     "node_dofs",
+    "hex_jacobians",
+    "hex_gradients",
+    "hex_volumes",
     "FacetSet",
     "DeadTraction",
     "FollowerPressure",

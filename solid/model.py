@@ -23,7 +23,8 @@ import numpy as np
 
 from .materials import VOIGT_I, VOIGT_J, Material, add_pressure_terms, cofactor3, det3, full_stress_tangent, inv3
 
-__all__ = ["SolidModel", "KernelResult", "HEX_FACES", "node_dofs"]
+__all__ = ["SolidModel", "KernelResult", "HEX_FACES", "GAUSS_HEX", "hex_shape", "hex_jacobians",
+           "hex_gradients", "hex_volumes", "node_dofs"]
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +38,7 @@ HEX_FACES = np.array(
     [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
 )
 _G = 1.0 / np.sqrt(3.0)
+#: The 2x2x2 Gauss points on [-1, 1]^3 (all weights 1), first coordinate fastest.
 GAUSS_HEX = np.array([[a, b, c] for c in (-_G, _G) for b in (-_G, _G) for a in (-_G, _G)])
 
 
@@ -49,6 +51,43 @@ def hex_shape(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         others = [m for m in range(3) if m != k]
         dN[..., k] = HEX_NODES[None, :, k] * f[..., others[0]] * f[..., others[1]] / 8
     return N, dN
+
+
+_DN_GAUSS = hex_shape(GAUSS_HEX)[1]  # (8 Gauss points, 8 nodes, 3): fixed, computed once
+
+
+def hex_jacobians(points: np.ndarray, hexes: np.ndarray) -> np.ndarray:
+    """Jacobians ``J[e, g, i, k] = d x_i / d xi_k`` of trilinear hexahedra at :data:`GAUSS_HEX`.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Node coordinates, m.
+    hexes : (M, 8) int
+        Node ids per element, VTK hexahedron order.
+
+    Returns
+    -------
+    (M, 8, 3, 3) float
+        m per unit reference coordinate (the reference cube is [-1, 1]^3).
+    """
+    return np.einsum("gak,eai->egik", _DN_GAUSS, np.asarray(points)[hexes])
+
+
+def hex_gradients(jacobians: np.ndarray) -> np.ndarray:
+    """Shape-function gradients ``d N_a / d x_i`` (M, 8, 8, 3), 1/m, at :data:`GAUSS_HEX`.
+
+    ``jacobians`` are those of :func:`hex_jacobians` (M, 8, 3, 3); they must be invertible.
+    """
+    return np.einsum("gak,egki->egai", _DN_GAUSS, np.linalg.inv(jacobians))
+
+
+def hex_volumes(points: np.ndarray, hexes: np.ndarray) -> np.ndarray:
+    """Volumes (M,) of trilinear hexahedra, m^3: exact, since 2x2x2 Gauss integrates det J exactly.
+
+    Signed: an element with VTK node order reversed has a negative volume.
+    """
+    return np.linalg.det(hex_jacobians(points, hexes)).sum(axis=1)  # Gauss weights are 1
 
 
 def node_dofs(nodes: np.ndarray, components: Sequence[int] = (0, 1, 2)) -> np.ndarray:
@@ -144,10 +183,8 @@ class SolidModel:
         self.ndof = 3 * self.n_nodes
         self.edofs = (3 * self.hexes[:, :, None] + np.arange(3)).reshape(-1, 24)
 
-        N, dNdxi = hex_shape(GAUSS_HEX)
-        self._N = N
-        Xe = self.points[self.hexes]  # (M, 8, 3)
-        J0 = np.einsum("gak,eai->egik", dNdxi, Xe)
+        self._N = hex_shape(GAUSS_HEX)[0]
+        J0 = hex_jacobians(self.points, self.hexes)
         det0 = np.linalg.det(J0)
         if not np.all(det0 > 0):
             bad = np.unique(np.nonzero(det0 <= 0)[0])
@@ -155,7 +192,7 @@ class SolidModel:
                 f"{len(bad)} hexes have non-positive Jacobian (first: {bad[:5].tolist()}); "
                 "check the VTK node order (bottom 0-1-2-3 counter-clockwise, 4-7 above)"
             )
-        self.dNdX = np.einsum("gak,egki->egai", dNdxi, np.linalg.inv(J0))  # (M, 8g, 8a, 3)
+        self.dNdX = hex_gradients(J0)  # (M, 8g, 8a, 3)
         self.w = det0  # Gauss weights are 1 for the 2-point rule
         self.V0 = self.w.sum(axis=1)
         self.regions = [np.flatnonzero(self.element_region == r) for r in range(nreg)]

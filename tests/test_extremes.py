@@ -18,7 +18,8 @@ from orchestrator.coupling import (CouplingOptions, InadmissibleIterate, make_ac
                                    solve_step)
 from orchestrator.models.fsi import CLOSURE_LIMIT, CoupledRun, RunFailed
 from orchestrator.outputs.history import HISTORY_FILE, read_history
-from orchestrator.problem.mesh import LEVELS, build_meshes, corner_jacobians
+from foam_case.mesh import corner_jacobians
+from orchestrator.problem.mesh import LEVELS, build_meshes
 from orchestrator.outputs.summary import cycle_figures
 from orchestrator.problem.scene import load_scene
 from orchestrator.models.solid_cell import SolidCell
@@ -202,13 +203,14 @@ def draft_runner(tmp_path_factory):
     from foam_case.case import write_case
     from foam_case.mesh import HexMesh
     from foam_case.runner import FoamRunner
+    from orchestrator.coupling.mesh_motion import HarmonicExtension
     from orchestrator.models.fsi import fluid_config
 
     s = scene()
     m = build_meshes(s.geometry, "draft")
-    case = write_case(tmp_path_factory.mktemp("motion") / "fluid",
-                      HexMesh(m.fluid.points, m.fluid.cells, m.fluid.patches), fluid_config(s))
-    return FoamRunner(case), m
+    mesh = HexMesh(m.fluid.points, m.fluid.cells, m.fluid.patches)
+    case = write_case(tmp_path_factory.mktemp("motion") / "fluid", mesh, fluid_config(s))
+    return FoamRunner(case, mesh_motion=HarmonicExtension.for_case(mesh, case.config)), m
 
 
 def test_harmonic_mesh_motion_shrinks_a_closing_gap_evenly(draft_runner):
@@ -223,7 +225,7 @@ def test_harmonic_mesh_motion_shrinks_a_closing_gap_evenly(draft_runner):
     def field(p):
         return np.column_stack([-c * p[:, 0], -e * p[:, 1], np.zeros(len(p))])
 
-    u = runner._extension(field(pts[runner.wall_point_ids]))
+    u = runner.mesh_motion(field(pts[runner.wall_point_ids]))
     assert np.abs(u - field(pts)).max() < 1e-9 * np.abs(field(pts)).max()
     ratio = corner_jacobians(pts + u, m.fluid.cells) / corner_jacobians(pts, m.fluid.cells)
     np.testing.assert_allclose(ratio, (1 - c) * (1 - e), rtol=1e-6)

@@ -211,3 +211,67 @@ def test_a_stalled_solve_fails_only_above_the_stall_residual(tmp_path):
     with pytest.raises(SolverNotConvergedError, match="hit maxIter 1000"):
         check_log("Time = 1\n" + line.format(r=1e-3) + "End\n", 0, 1000, tmp_path,
                   tmp_path / "log", stall_residual=1e-5)
+
+
+# --------------------------------------------------------------------------- given mesh motion
+
+
+def _affine_motion(d):
+    """Every point of MESH moves as x -> (1 - f) x, with f read off the wall displacement of
+    :func:`_squeeze` (a stand-in for the orchestrator's harmonic extension)."""
+    x_wall = MESH.points[np.unique(MESH.patches["wall"]), 0]
+    f = -d[:, 0].sum() / x_wall.sum()
+    u = np.zeros_like(MESH.points)
+    u[:, 0] = -f * MESH.points[:, 0]
+    return u
+
+
+def _moving_runner(tmp_path, motion=_affine_motion, **config):
+    case = write_case(tmp_path / "case", MESH, CaseConfig(FluidProperties(970.0, 1.0), mesh_motion="harmonic", **config))
+    return FoamRunner(case, mesh_motion=motion)
+
+
+def test_a_given_mesh_motion_is_the_mesh_openfoam_runs_on(tmp_path):
+    """The mesh at t_n + dt is exactly the initial points plus the motion (points0, zero
+    pointDisplacement); kept directories lose points0 on accept, so OpenFOAM reads it
+    only from t_n; attach takes the motion too."""
+    r = _moving_runner(tmp_path, paraview_interval=1)
+    res = r.step(0.0, DT, _squeeze(r, 0.3))
+    moved = MESH.points + _affine_motion(_squeeze(r, 0.3))
+    points = runner_module.read_foam(r.case_dir / r.pending_time_name / "polyMesh" / "points").body
+    np.testing.assert_array_equal(points, moved)
+    np.testing.assert_allclose(res.face_areas.sum(), (A * 0.7 + B) * L, rtol=1e-12)
+    r.accept()
+    assert (r.case_dir / "0" / layout.POINT_DISPLACEMENT).is_file()
+    assert not (r.case_dir / "0" / "polyMesh").exists()  # only points0 was there
+    r.step(r.time, DT, _squeeze(r, 0.35))
+    r.accept()
+    kept = r.case_dir / "0.0001" / "polyMesh"
+    assert (kept / "points").is_file() and not (kept / "points0").exists()
+    config = CaseConfig(FluidProperties(970.0, 1.0), mesh_motion="harmonic", paraview_interval=1)
+    again = FoamRunner.attach(r.case_dir, MESH, config, mesh_motion=_affine_motion)
+    again.resume(r.time_name, 2)
+    again.step(again.time, DT, _squeeze(again, 0.4))
+    points = runner_module.read_foam(again.case_dir / again.pending_time_name / "polyMesh" / "points").body
+    np.testing.assert_array_equal(points, MESH.points + _affine_motion(_squeeze(again, 0.4)))
+
+
+def test_mesh_motion_is_required_exactly_where_the_runner_uses_it(tmp_path):
+    case = write_case(tmp_path / "h", MESH, CaseConfig(FluidProperties(970.0, 1.0), mesh_motion="harmonic"))
+    with pytest.raises(ValueError, match="needs a mesh_motion"):
+        FoamRunner(case)
+    case = write_case(tmp_path / "l", MESH, CaseConfig(FluidProperties(970.0, 1.0)))
+    with pytest.raises(ValueError, match="takes none"):
+        FoamRunner(case, mesh_motion=_affine_motion)
+
+
+def test_a_mesh_motion_that_misses_the_wall_is_refused_before_running(tmp_path):
+    """A motion made for another wall (here: moving nothing) or of the wrong shape raises
+    ValueError before OpenFOAM runs."""
+    for name, motion in (("still", lambda d: np.zeros_like(MESH.points)),
+                         ("short", lambda d: np.zeros((3, 3)))):
+        r = _moving_runner(tmp_path / name, motion)
+        with pytest.raises(ValueError, match="mesh_motion"):
+            r.step(0.0, DT, _squeeze(r, 0.1))
+        assert not list((r.case_dir / layout.LOG_DIR).glob("*.log"))
+        assert r.pending_time_name is None

@@ -6,9 +6,11 @@ import meshio
 import numpy as np
 import pytest
 
+from foam_case.mesh import corner_jacobians
 from orchestrator.problem.mesh import (CAVITY, FLUID_PATCHES, LEVELS, MATRIX, SOLID_FACETS, TUBE,
-                               build_meshes, corner_jacobians, graded_layers, hex_volumes,
-                               plot_cross_section, write_vtu)
+                                       build_meshes, graded_layers, plot_cross_section, write_vtu)
+from solid import hex_volumes
+from solid.model import HEX_FACES
 from orchestrator.problem.geometry import CAVITY_SHAPES, GeometryConfig
 from orchestrator.problem.scene import SceneError
 
@@ -22,11 +24,6 @@ CASES = [(shape, level) for shape in CAVITY_SHAPES for level in ACCURATE]
 SOLID_HEX_RANGE = {"coarse": (1500, 2500), "medium": (10_000, 20_000), "fine": (40_000, 60_000)}
 #: Meshed / requested volume fraction, curved shapes (chords of the curved walls).
 FRACTION_TOL = {"coarse": 1e-2, "medium": 5e-3, "fine": 2.5e-3}
-
-# Hexahedron faces (VTK corner ids), counter-clockwise seen from outside.
-HEX_FACES = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4],
-                      [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
-
 
 @lru_cache(maxsize=None)
 def meshes(shape, level):

@@ -482,47 +482,7 @@ def build_section_meshes(cfg: GeometryConfig, level: str = "coarse",
                          graded_layers(lv.z, cfg.tube_half_length, z_grading), thickness)
 
 
-# --------------------------------------------------------------------------- checks, output
-
-#: Corner i of a VTK hexahedron and its three edge neighbours in right-handed order.
-_HEX_CORNERS = np.array([[0, 1, 3, 4], [1, 2, 0, 5], [2, 3, 1, 6], [3, 0, 2, 7],
-                         [4, 7, 5, 0], [5, 4, 6, 1], [6, 5, 7, 2], [7, 6, 4, 3]])
-
-
-def corner_jacobians(points: NDArray[np.float64], hexes: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Triple product of the three edges at each of the 8 corners (m^3), shape (M, 8);
-    all positive for a valid, positively oriented VTK hexahedron."""
-    x = points[hexes]  # (M, 8, 3)
-    c = _HEX_CORNERS
-    e = x[:, c[:, 1:], :] - x[:, c[:, :1], :]  # (M, 8, 3 edges, 3)
-    return _det3(e)
-
-
-def _det3(m: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Determinants of a stack of 3x3 matrices (..., 3, 3), written out (faster than linalg)."""
-    return (m[..., 0, 0] * (m[..., 1, 1] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 1])
-            - m[..., 0, 1] * (m[..., 1, 0] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 0])
-            + m[..., 0, 2] * (m[..., 1, 0] * m[..., 2, 1] - m[..., 1, 1] * m[..., 2, 0]))
-
-
-def _trilinear_gradients() -> NDArray[np.float64]:
-    """d N_a / d xi_j of the 8 trilinear shape functions on [0, 1]^3 at the 2x2x2 Gauss
-    points: shape (8 points, 8 nodes, 3)."""
-    ref = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
-                    [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], dtype=float)
-    g = 0.5 * (1.0 + np.array([-1.0, 1.0]) / np.sqrt(3.0))
-    gauss = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1).T  # (8, 3)
-    factor = np.where(ref[None] == 1.0, gauss[:, None, :], 1.0 - gauss[:, None, :])  # (8, 8, 3)
-    sign = np.where(ref == 1.0, 1.0, -1.0)
-    return np.stack([sign[:, j] * np.prod(np.delete(factor, j, axis=2), axis=2) for j in range(3)],
-                    axis=2)
-
-
-def hex_volumes(points: NDArray[np.float64], hexes: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Volumes of trilinear hexahedra (m^3), exact (2x2x2 Gauss integrates det J exactly)."""
-    jac = np.einsum("mai,gaj->mgij", points[hexes], _trilinear_gradients(), optimize=True)
-    return _det3(jac).sum(axis=1) / 8.0
-
+# --------------------------------------------------------------------------- output
 
 def write_vtu(mesh: SolidMesh | FluidMesh, path: str | Path) -> Path:
     """Write a mesh and its named boundary quads as one VTU (meshio) for inspection.
