@@ -1,4 +1,4 @@
-"""Partitioned coupling: Picard iterations, accelerators, predictors, interface mapping.
+"""Partitioned coupling: Picard iterations, accelerators, predictors, fluid mesh motion.
 
 Each time step solves the interface fixed point ``x = H(x)`` (:func:`solve_step`) from a
 predicted first iterate (:func:`predict`) with an accelerator built by name
