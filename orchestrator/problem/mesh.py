@@ -435,13 +435,14 @@ def build_meshes(cfg: GeometryConfig, level: str = "coarse",
 
 @dataclass(frozen=True, eq=False)
 class SectionMeshes:
-    """Meshes of the slice model (plane-strain cross-sections + 1D flow along z).
+    """Meshes of the slice model (generalized plane-strain cross-sections + 1D flow along z).
 
     Attributes
     ----------
     solid : SolidMesh
-        One layer of solid hexes, ``0 <= z <= thickness``; with every z-displacement held
-        at zero it is exactly the plane-strain section.
+        One layer of solid hexes, ``0 <= z <= thickness``: with the z-displacement zero on
+        the face z = 0 and ``eps * thickness`` on the face z = thickness it is exactly the
+        section in generalized plane strain of axial strain ``eps`` (plane strain: eps = 0).
     plane : PlaneMesh
         The cross-section quads (the cavity quads give the duct-flow problem).
     plane_ids : ndarray, shape (n2,)
@@ -472,7 +473,7 @@ def build_section_meshes(cfg: GeometryConfig, level: str = "coarse",
     lv = LEVELS[level]
     section = cross_section(cfg)
     plane = plane_mesh(section, lv)
-    thickness = section.half_gap  # any value: plane strain does not depend on it
+    thickness = section.half_gap  # any value: (generalized) plane strain does not depend on it
     W2, H2 = 0.5 * cfg.cell_width, 0.5 * cfg.cell_height
     layer = _extrude(plane, plane.region != CAVITY, np.array([0.0, thickness]), _SOLID_NAMES,
                      W2, H2)
