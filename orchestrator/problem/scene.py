@@ -1,7 +1,7 @@
 """Scenes: a TOML file (plus ``key.path=value`` overrides) -> validated frozen dataclasses.
 
 Every field's unit, default and valid range is declared once, in the dataclasses below;
-defaults are the reference study (``shared/reference/seed-summary.md``). Values are SI
+defaults are the reference study (``docs/reference-study.md``). Values are SI
 inside the code; a scene file may write them with units (see :mod:`orchestrator.problem.units`).
 
 Example

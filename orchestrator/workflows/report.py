@@ -14,8 +14,8 @@ Two curves ``a`` and ``b`` sampled at the same abscissae are compared by::
 the RMS difference over the RMS (discrete L2) norm of their mean; ``d = 0`` for identical
 curves and ``d = e / (1 + e/2)`` when ``b = (1 + e) a``.
 
-Claims tested (``shared/reference/seed-summary.md``, "Dimensional analysis")
----------------------------------------------------------------------------
+Claims tested (``docs/reference-study.md``, "The study's claims")
+-----------------------------------------------------------------
 Eq. 6
     With everything else fixed, Sigma depends on omega and mu only through omega * mu.
     Finished points are grouped by every scene value except ``loading.omega`` and
