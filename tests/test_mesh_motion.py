@@ -65,3 +65,22 @@ def test_the_extension_is_refused_for_a_case_it_cannot_hold():
                        patch_roles={**CONFIG.patch_roles, "wall": "rigid_wall"})
     with pytest.raises(ValueError, match="no moving_wall"):
         HarmonicExtension.for_case(box, rigid)
+
+
+def test_a_2d_extension_on_any_laplacian_reproduces_an_affine_wall_motion():
+    """The same extension in 2D on scikit-fem's bilinear Laplacian (the slice model's
+    cavity): wall at x = 1 and y = 1, symmetry planes x = 0 and y = 0."""
+    import skfem
+    from skfem.models.poisson import laplace
+
+    mesh = skfem.MeshQuad.init_tensor(np.linspace(0, 1, 6), np.linspace(0, 1, 8))
+    p = mesh.p.T.copy()
+    inside = np.all((p > 1e-9) & (p < 1 - 1e-9), axis=1)
+    p[inside] += 0.05 * np.random.default_rng(2).uniform(-1, 1, (inside.sum(), 2))
+    mesh = skfem.MeshQuad(p.T.copy(), mesh.t)
+    stiffness = laplace.assemble(skfem.Basis(mesh, skfem.ElementQuad1()))
+    wall = np.flatnonzero((p[:, 0] == 1) | (p[:, 1] == 1))
+    planes = [(np.flatnonzero(p[:, 0] == 0), 0), (np.flatnonzero(p[:, 1] == 0), 1)]
+    ext = HarmonicExtension(stiffness, wall, planes, dim=2)
+    field = p * np.array([-0.3, 0.1])
+    np.testing.assert_allclose(ext(field[wall]), field, rtol=0, atol=1e-12)

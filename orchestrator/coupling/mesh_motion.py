@@ -42,32 +42,35 @@ def hex_laplacian(points: np.ndarray, hexes: np.ndarray) -> sp.csr_matrix:
 
 
 class HarmonicExtension:
-    """Every mesh point's displacement from the wall's: harmonic, by trilinear elements.
+    """Every mesh point's displacement from the wall's: harmonic, by finite elements.
 
     Each component solves Laplace's equation on the undeformed mesh with the wall
     displacement on the wall points and zero on the points of planes that hold it
     (symmetry planes and outlets: their normal component); elsewhere on the boundary
-    the normal derivative is zero. Trilinear elements reproduce a displacement that is
-    linear in space exactly, so a gap closing uniformly shrinks every cell across it in
-    proportion. The three matrices are factorised once (SuperLU, minimum-degree order on
-    the symmetric pattern; measured: 3 x 7 s for the 53k points of the fine cavity mesh,
-    then 0.5 s per call).
+    the normal derivative is zero. Linear (trilinear, bilinear) elements reproduce a
+    displacement that is linear in space exactly, so a gap closing uniformly shrinks every
+    cell across it in proportion. The matrices are factorised once (SuperLU, minimum-degree
+    order on the symmetric pattern; measured: 3 x 7 s for the 53k points of the fine cavity
+    mesh, then 0.5 s per call).
 
     Parameters
     ----------
-    points : (N, 3) undeformed points (m).
-    cells : (M, 8) hexahedra.
+    stiffness : (N, N) sparse
+        Laplacian stiffness matrix of the undeformed mesh (m in 3D, 1 in 2D), e.g.
+        :func:`hex_laplacian`; any mesh and element for which it is assembled.
     wall_ids : (P,) sorted point ids of the moving wall.
     planes : list of (point ids, axis)
         Points whose ``axis`` component is zero (each plane normal to a coordinate axis).
+    dim : int
+        Number of displacement components (3 for the fluid's hexahedra).
     """
 
-    def __init__(self, points: np.ndarray, cells: np.ndarray, wall_ids: np.ndarray,
-                 planes: list[tuple[np.ndarray, int]]) -> None:
-        stiffness = hex_laplacian(np.asarray(points, float), np.asarray(cells)).tocsr()
-        self.n, self.wall_ids = len(points), np.asarray(wall_ids)
+    def __init__(self, stiffness: sp.spmatrix, wall_ids: np.ndarray,
+                 planes: list[tuple[np.ndarray, int]], dim: int = 3) -> None:
+        stiffness = sp.csr_matrix(stiffness)
+        self.n, self.dim, self.wall_ids = stiffness.shape[0], int(dim), np.asarray(wall_ids)
         self._parts = []
-        for axis in range(3):
+        for axis in range(self.dim):
             fixed = np.zeros(self.n, bool)
             fixed[self.wall_ids] = True
             for ids, plane_axis in planes:
@@ -103,11 +106,12 @@ class HarmonicExtension:
                                  "to a coordinate axis")
             planes.append((np.unique(faces), axis))
         log.debug("harmonic extension: wall %r, %d planes", movers[0], len(planes))
-        return cls(mesh.points, mesh.cells, mesh.patch_point_ids(movers[0]), planes)
+        stiffness = hex_laplacian(np.asarray(mesh.points, float), np.asarray(mesh.cells))
+        return cls(stiffness, mesh.patch_point_ids(movers[0]), planes)
 
     def __call__(self, wall_displacement: np.ndarray) -> np.ndarray:
-        """(N, 3) displacement of every point for the (P, 3) wall displacement (m)."""
-        out = np.zeros((self.n, 3))
+        """(N, dim) displacement of every point for the (P, dim) wall displacement (m)."""
+        out = np.zeros((self.n, self.dim))
         for axis, (free, fixed_ids, k_fd, solve) in enumerate(self._parts):
             values = np.zeros(self.n)
             values[self.wall_ids] = wall_displacement[:, axis]  # planes stay 0 (wall wins)
