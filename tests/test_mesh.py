@@ -25,6 +25,7 @@ SOLID_HEX_RANGE = {"coarse": (1500, 2500), "medium": (10_000, 20_000), "fine": (
 #: Meshed / requested volume fraction, curved shapes (chords of the curved walls).
 FRACTION_TOL = {"coarse": 1e-2, "medium": 5e-3, "fine": 2.5e-3}
 
+
 @lru_cache(maxsize=None)
 def meshes(shape, level):
     return build_meshes(config(shape), level)

@@ -485,6 +485,7 @@ def build_section_meshes(cfg: GeometryConfig, level: str = "coarse",
 
 # --------------------------------------------------------------------------- output
 
+
 def write_vtu(mesh: SolidMesh | FluidMesh, path: str | Path) -> Path:
     """Write a mesh and its named boundary quads as one VTU (meshio) for inspection.
 
