@@ -20,6 +20,7 @@ from foam_case.errors import FoamError
 from foam_case.mesh import HexMesh
 from foam_case.runner import FoamRunner
 from foam_case.units import FluidProperties
+from orchestrator.coupling.mesh_motion import HarmonicExtension
 from orchestrator.coupling.participants import FluidFailed, FluidLoads
 from orchestrator.outputs.layout import SCENE_FILE
 from orchestrator.problem.mesh import CellMeshes
@@ -69,11 +70,13 @@ class FoamFluid:
     @classmethod
     def create(cls, scene: Scene, meshes: CellMeshes, case_dir: Path, attach: bool) -> FoamFluid:
         """Write the case (or, with ``attach``, use the one in ``case_dir`` as it is)."""
-        config = fluid_config(scene)
+        config, mesh = fluid_config(scene), fluid_hexmesh(meshes)
+        # The mesh follows the wall by a harmonic extension computed here, not by OpenFOAM.
+        motion = HarmonicExtension.for_case(mesh, config)
         if attach:
-            runner = FoamRunner.attach(case_dir, fluid_hexmesh(meshes), config)
+            runner = FoamRunner.attach(case_dir, mesh, config, mesh_motion=motion)
         else:
-            runner = FoamRunner(write_case(case_dir, fluid_hexmesh(meshes), config, overwrite=True))
+            runner = FoamRunner(write_case(case_dir, mesh, config, overwrite=True), mesh_motion=motion)
         return cls(runner, meshes)
 
     def step(self, t_n: float, dt: float, wall_displacement: np.ndarray) -> FluidLoads:

@@ -35,9 +35,10 @@ asked to move its mesh to a wall at or past ``CLOSURE_LIMIT``:
    a row, the run stops with status ``closed`` (see :func:`orchestrator.coupling.solve_step`);
 3. the accepted step (the solid's converged output).
 
-The fluid mesh follows the wall as its harmonic extension, computed here and imposed
-exactly (``CaseConfig.mesh_motion = "harmonic"``): a closing gap shrinks the cells across
-it evenly (each keeps about 1 - closure of its size), so no cell folds below the limit.
+The fluid mesh follows the wall as its harmonic extension, computed by macfsi
+(:mod:`orchestrator.coupling.mesh_motion`) and imposed exactly
+(``CaseConfig.mesh_motion = "harmonic"``): a closing gap shrinks the cells across it
+evenly (each keeps about 1 - closure of its size), so no cell folds below the limit.
 OpenFOAM's own ``displacementLaplacian`` folded cells at 60-86 % closure where the walls
 close unevenly (at the exit, at large omega*mu).
 """
