@@ -141,9 +141,11 @@ def _stiff(seed, lam_max, n=12):
 
 def test_stale_reused_columns_are_dropped_when_they_make_the_residual_grow():
     """Three steps with one interface Jacobian, then three with another (as loading turns
-    to unloading): with the old steps' columns kept, IQN-ILS does not converge in 100
-    iterations (measured); dropping them once they make the residual grow, the first new
-    step converges in <= 16 iterations (as a fresh start: 14) and the next in <= 3."""
+    to unloading): dropping the old steps' columns once they make the residual grow and
+    predict worse than the step's own, the first new step converges in <= 16 iterations
+    (as a fresh start: 14) and the next in <= 3. (With the old QR1 filter and the columns
+    kept it did not converge in 100 iterations; with the QR2 filter, which keeps the
+    newest columns first, it does: 16 iterations measured.)"""
     a1, a2 = _stiff(0, 40.0), _stiff(5, 400.0)
     rng = np.random.default_rng(2)
     rhs = [rng.normal(size=12) for _ in range(6)]
@@ -162,9 +164,6 @@ def test_stale_reused_columns_are_dropped_when_they_make_the_residual_grow():
 
     counts = iterations(1.0)
     assert counts[3] <= 16 and max(counts[4:]) <= 3
-    from orchestrator.coupling import CouplingDivergence
-    with pytest.raises(CouplingDivergence, match="no convergence"):
-        iterations(1e12)
 
 
 def test_an_inadmissible_estimate_from_reused_columns_is_remade_without_them():

@@ -89,3 +89,67 @@ def test_resolved_scene_round_trips(tmp_path):
 def test_scene_from_dict_rejects_non_table_sections():
     with pytest.raises(SceneError, match="fluid must be a table"):
         scene_from_dict({"fluid": 3})
+
+
+def test_coupling_name_choices_are_the_coupling_registries():
+    """coupling.method and coupling.convergence accept exactly the registries' names
+    (read from the registries, not written twice)."""
+    from dataclasses import fields
+
+    from orchestrator.coupling import ACCELERATORS, CONVERGENCE, QUANTITY_SETS
+    from orchestrator.problem.fields import choices_of
+    from orchestrator.problem.scene import CouplingConfig
+
+    meta = {f.name: f.metadata for f in fields(CouplingConfig)}
+    assert choices_of(meta["method"]) == tuple(ACCELERATORS)
+    assert choices_of(meta["convergence"]) == tuple(CONVERGENCE)
+    assert choices_of(meta["converge_on"]) == tuple(QUANTITY_SETS)
+    ACCELERATORS["test-only"] = ACCELERATORS["aitken"]
+    try:
+        assert load_scene(DEFAULT, ["coupling.method='test-only'"]).coupling.method == "test-only"
+    finally:
+        del ACCELERATORS["test-only"]
+
+
+def test_the_problem_package_does_not_import_coupling_at_import_time():
+    import subprocess
+    import sys
+
+    code = ("import sys, orchestrator.problem.scene; "
+            "print(any(m.startswith('orchestrator.coupling') for m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_every_coupling_key_reaches_the_coupling_options():
+    """A non-default value for each [coupling] key, set in a scene, is what the run's
+    options hold (coupling_options maps every key)."""
+    from dataclasses import fields
+
+    from orchestrator.coupling import coupling_options
+    from orchestrator.problem.scene import CouplingConfig
+
+    values = dict(method="aitken", convergence="relative", converge_on="all", tolerance=3e-5,
+                  absolute_tolerance=2e-9, max_iterations=17, relaxation=0.25, reuse_steps=3,
+                  max_columns=20, filter_limit=1e-4, reuse_reset_factor=5.0,
+                  divergence_factor=1e3, predictor_order=1, inadmissible_strikes=2)
+    assert set(values) == {f.name for f in fields(CouplingConfig)}
+    assert all(values[f.name] != f.default for f in fields(CouplingConfig))
+    opts = coupling_options(load_scene(DEFAULT, [f"coupling.{k}={v!r}" for k, v in values.items()]))
+    assert {k: getattr(opts, k) for k in values} == values
+
+
+@pytest.mark.parametrize("override, words", [
+    ("coupling.convergence=l2", ["coupling.convergence", "relative, absolute"]),
+    ("coupling.filter_limit=0", ["coupling.filter_limit", "(0, 1)"]),
+    ("coupling.max_columns=0", ["coupling.max_columns", "[1, inf)"]),
+    ("coupling.reuse_reset_factor=0.5", ["coupling.reuse_reset_factor", "[1, inf)"]),
+    ("coupling.predictor_order=3", ["coupling.predictor_order", "[0, 2]"]),
+    ("coupling.convergence='absolute'", ["coupling.absolute_tolerance", "> 0"]),
+])
+def test_bad_coupling_keys_name_key_and_range(override, words):
+    with pytest.raises(SceneError) as err:
+        load_scene(DEFAULT, [override])
+    assert "\n" not in str(err.value)
+    for w in words:
+        assert w in str(err.value)

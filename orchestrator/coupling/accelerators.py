@@ -10,12 +10,17 @@ The residual is ``r = x~ - x``.
 - ``iqn-ils``: interface quasi-Newton with an inverse Jacobian from least squares
   (Degroote et al. 2009): with ``V`` the residual differences and ``W`` the matching
   output differences, ``c = argmin |V c + r_k|`` and ``x <- x~_k + W c``. Columns of the
-  last few time steps are reused; near-dependent columns are dropped by a QR filter
-  (Haelterman et al. 2016, "QR1"). Reused columns describe the interface Jacobian of
-  earlier states; when an estimate that used them makes the residual grow by more than
-  ``reuse_reset_factor``, they are dropped and the step goes on with its own columns
-  (measured: at 12 steps per cycle the columns of the loading phase sent the unloading
-  steps' residual from 0.16 to 1.7 and on to divergence).
+  last ``reuse_steps`` time steps are reused, newest first; a column that adds no new
+  direction is dropped by the QR2 filter (:func:`qr2_filter`: judged by its own norm, so
+  the small secant columns near convergence are kept; measured on preCICE's elastic tube,
+  a threshold relative to the whole matrix dropped them and the run failed in window 8),
+  at most ``max_columns`` of them. Reused columns describe the interface Jacobian of
+  earlier states; when an estimate made with them makes the residual grow by more than
+  ``reuse_reset_factor`` and they predict the newest secant pair worse than the step's
+  own columns alone, they are dropped (measured: at 12 steps per cycle the columns of the
+  loading phase sent the unloading steps' residual from 0.16 to 1.7 and on to
+  divergence; dropping them on any growth instead threw away good history on the
+  elastic tube).
 
 The iteration history (V, W of past steps) is plain arrays that a checkpoint can store.
 """
@@ -87,8 +92,61 @@ class Aitken(ConstantRelaxation):
         return x + self.omega * r
 
 
+def qr2_filter(V: np.ndarray, limit: float, max_columns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Keep the columns of ``V`` (newest first) that add a direction to the newer ones.
+
+    Column ``j`` is orthogonalised against the kept newer columns (Gram-Schmidt, twice, for
+    round-off); it is dropped when what is left is below ``limit`` times its own norm
+    (preCICE's "QR2" filter: a small new secant column is judged by its own size, not by
+    the matrix's). At most ``max_columns`` columns, and never more than ``V`` has rows.
+
+    Returns
+    -------
+    keep : int array
+        Indices of the kept columns, in order.
+    Q, R : ndarray
+        ``V[:, keep] = Q R``, ``Q`` with orthonormal columns, ``R`` upper triangular.
+    """
+    n, m_all = V.shape
+    cap = min(max_columns, n, m_all)
+    Q = np.zeros((n, cap))
+    R = np.zeros((cap, cap))
+    keep: list[int] = []
+    for j in range(m_all):
+        m = len(keep)
+        if m == cap:
+            break
+        v = V[:, j]
+        size = float(np.linalg.norm(v))
+        if size == 0.0:
+            continue
+        h = Q[:, :m].T @ v
+        w = v - Q[:, :m] @ h
+        h2 = Q[:, :m].T @ w
+        w -= Q[:, :m] @ h2
+        rest = float(np.linalg.norm(w))
+        if rest < limit * size:
+            continue
+        Q[:, m] = w / rest
+        R[:m, m] = h + h2
+        R[m, m] = rest
+        keep.append(j)
+    m = len(keep)
+    return np.asarray(keep, dtype=int), Q[:, :m], R[:m, :m]
+
+
+def _least_squares_step(V: np.ndarray, W: np.ndarray, r: np.ndarray, options: CouplingOptions
+                        ) -> np.ndarray | None:
+    """``W c`` with ``c = argmin |V c + r|`` over the QR2-filtered columns; None if none."""
+    keep, Q, R = qr2_filter(V, options.filter_limit, options.max_columns)
+    if keep.size == 0:
+        return None
+    c = np.linalg.solve(R, -(Q.T @ r)) if keep.size > 1 else -(Q.T @ r) / R[0, 0]
+    return W[:, keep] @ c
+
+
 class IQNILS:
-    """Interface quasi-Newton, inverse Jacobian by least squares, with reuse and QR filter."""
+    """Interface quasi-Newton, inverse Jacobian by least squares, with reuse and QR2 filter."""
 
     def __init__(self, options: CouplingOptions):
         self.options = options
@@ -101,42 +159,51 @@ class IQNILS:
         self.xt_prev: np.ndarray | None = None
         self.used_past = False  # whether the last estimate used reused columns
 
-    def _columns(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """Newest-first V, W of this step and the reused steps, QR-filtered."""
-        v = self.v_cols[::-1] + [c for V, _ in reversed(self.past) for c in V.T]
-        w = self.w_cols[::-1] + [c for _, W in reversed(self.past) for c in W.T]
+    def _stack(self, reused: bool) -> tuple[np.ndarray, np.ndarray] | None:
+        """Newest-first V, W of this step (and with ``reused``, of the reused steps)."""
+        past = reversed(self.past) if reused else ()
+        pairs = [(V.T, W.T) for V, W in past]
+        v = self.v_cols[::-1] + [c for Vt, _ in pairs for c in Vt]
+        w = self.w_cols[::-1] + [c for _, Wt in pairs for c in Wt]
         if not v:
             return None
-        V, W = np.column_stack(v), np.column_stack(w)
-        while V.shape[1] > 0:
-            _, R = np.linalg.qr(V)
-            diag = np.abs(np.diag(R))
-            bad = np.nonzero(diag < self.options.filter_epsilon * np.linalg.norm(R, 2))[0]
-            if bad.size == 0:
-                return V, W
-            keep = np.ones(V.shape[1], bool)
-            keep[bad[0]] = False  # drop one at a time: the QR changes when a column goes
-            V, W = V[:, keep], W[:, keep]
-        return None
+        return np.column_stack(v), np.column_stack(w)
+
+    def _correction(self, r: np.ndarray, reused: bool) -> np.ndarray | None:
+        cols = self._stack(reused)
+        return None if cols is None else _least_squares_step(*cols, r, self.options)
+
+    def _reused_columns_hurt(self, v: np.ndarray, w: np.ndarray) -> bool:
+        """Whether the reused columns predict the newest secant pair (residual change ``v``,
+        output change ``w``) worse than this step's own columns alone."""
+        def error(reused: bool) -> float:
+            dw = self._correction(-v, reused)
+            return float(np.linalg.norm(w - (0.0 if dw is None else dw)))
+        return error(True) > error(False)
 
     def next_iterate(self, x, x_tilde):
         r = x_tilde - x
         if self.r_prev is not None:
+            v, w = r - self.r_prev, x_tilde - self.xt_prev
             growth = float(np.linalg.norm(r)) / max(float(np.linalg.norm(self.r_prev)), 1e-300)
-            if self.used_past and growth > self.options.reuse_reset_factor:
+            if (self.used_past and growth > self.options.reuse_reset_factor
+                    and self._reused_columns_hurt(v, w)):
                 log.info("IQN-ILS: the reused columns of %d past steps made the residual grow "
-                         "%.3gx: dropping them", len(self.past), growth)
+                         "%.3gx and predict worse than the step's own: dropping them",
+                         len(self.past), growth)
                 self.past = []
-            self.v_cols.append(r - self.r_prev)
-            self.w_cols.append(x_tilde - self.xt_prev)
+            self.v_cols.append(v)
+            self.w_cols.append(w)
         self.r_prev, self.xt_prev = r, x_tilde
-        cols = self._columns()
-        self.used_past = bool(self.past) and cols is not None
-        if cols is None:
-            return x + self.options.relaxation * r
-        V, W = cols
-        c, *_ = np.linalg.lstsq(V, -r, rcond=None)
-        return x_tilde + W @ c
+        return self._estimate()
+
+    def _estimate(self) -> np.ndarray:
+        """The next iterate from the last residual and every usable column."""
+        dx = self._correction(self.r_prev, reused=True)
+        self.used_past = bool(self.past) and dx is not None
+        if dx is None:
+            return self.xt_prev - self.r_prev + self.options.relaxation * self.r_prev
+        return self.xt_prev + dx
 
     def discard_reused(self) -> np.ndarray | None:
         """Re-make the last estimate without the reused columns (dropped for good).
@@ -148,14 +215,7 @@ class IQNILS:
         log.info("IQN-ILS: the estimate made with the reused columns of %d past steps is "
                  "inadmissible: dropping them", len(self.past))
         self.past = []
-        cols = self._columns()
-        self.used_past = False
-        x, x_tilde = self.xt_prev - self.r_prev, self.xt_prev
-        if cols is None:
-            return x + self.options.relaxation * self.r_prev
-        V, W = cols
-        c, *_ = np.linalg.lstsq(V, -self.r_prev, rcond=None)
-        return x_tilde + W @ c
+        return self._estimate()
 
     def end_step(self) -> None:
         if self.v_cols and self.options.reuse_steps > 0:

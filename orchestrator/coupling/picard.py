@@ -26,11 +26,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence, Union
 
 import numpy as np
 
 from .accelerators import Accelerator
+from .convergence import INTERFACE, Measure, make_criterion, measure
 from .options import CouplingOptions
 
 log = logging.getLogger(__name__)
@@ -75,16 +76,34 @@ class InadmissibleIterate(RuntimeError):
         self.reason, self.x, self.residuals = reason, np.asarray(x), list(residuals)
 
 
+@dataclass(frozen=True)
+class Evaluation:
+    """What an operator may return instead of the bare ``x~``: it and further exchanged
+    quantities by name (e.g. ``{"pressure": p}``, any unit), which a convergence criterion
+    measures by their change between iterations (:mod:`orchestrator.coupling.convergence`)."""
+
+    x: np.ndarray
+    quantities: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+
+Operator = Callable[[np.ndarray], Union[np.ndarray, Evaluation]]
+
+
 @dataclass
 class PicardResult:
-    """Outcome of one time step's fixed-point iteration."""
+    """Outcome of one time step's fixed-point iteration.
+
+    ``residuals`` are the relative interface residuals ``|x~ - x| / |x~|`` per iteration;
+    ``quantities`` the last evaluation's reported quantities (empty for a bare operator).
+    """
 
     x: np.ndarray
     iterations: int
     residuals: list[float] = field(default_factory=list)
+    quantities: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-def solve_step(operator: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, accelerator: Accelerator,
+def solve_step(operator: Operator, x0: np.ndarray, accelerator: Accelerator,
                options: CouplingOptions,
                admissible: Callable[[np.ndarray], str | None] | None = None) -> PicardResult:
     """Iterate ``x = operator(x)`` from ``x0`` until the interface residual converges.
@@ -94,7 +113,8 @@ def solve_step(operator: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, acc
 
     Parameters
     ----------
-    operator : x -> x~ (one fluid and one solid solve); may raise :class:`RejectedIterate`.
+    operator : x -> x~ (one fluid and one solid solve), or x -> :class:`Evaluation` to
+        report further quantities to the convergence test; may raise :class:`RejectedIterate`.
     x0 : the first iterate (the predictor).
     accelerator : from :func:`make_accelerator`.
     options : the settings.
@@ -111,8 +131,10 @@ def solve_step(operator: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, acc
         ``x0`` is refused, or the estimate is refused ``inadmissible_strikes`` iterations
         in a row, or still after ``MAX_ADMISSIBLE_HALVINGS`` halvings.
     """
+    criterion = make_criterion(options)
     accelerator.begin_step()
     x = np.array(x0, dtype=float)
+    reported: dict[str, np.ndarray] = {}  # the last evaluation's further quantities
     x_last: np.ndarray | None = None  # last iterate the operator accepted
     residuals: list[float] = []
     first_norm = None
@@ -146,7 +168,7 @@ def solve_step(operator: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, acc
                 if halvings == 0:
                     strikes = 0
                 try:
-                    x_tilde = operator(x)
+                    out = operator(x)
                     break
                 except RejectedIterate as exc:
                     if x_last is None or halvings - refusals == MAX_BACKTRACKS:
@@ -155,23 +177,26 @@ def solve_step(operator: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, acc
             halvings += 1
             x = x_last + 0.5 * (x - x_last)
         x_last = x
-        r = x_tilde - x
-        norm_r = float(np.linalg.norm(r))
-        scale = float(np.linalg.norm(x_tilde))
-        rel = norm_r / scale if scale > 0 else (0.0 if norm_r == 0 else np.inf)
+        x_tilde, quantities = ((out.x, dict(out.quantities)) if isinstance(out, Evaluation)
+                               else (out, {}))
+        measures: dict[str, Measure] = {INTERFACE: measure(x_tilde, x)}
+        measures.update({q: measure(v, reported[q]) for q, v in quantities.items()
+                         if q in reported})
+        reported = quantities
+        norm_r, rel = measures[INTERFACE].change, measures[INTERFACE].relative
         residuals.append(rel)
         first_norm = norm_r if first_norm is None else first_norm
         log.debug("coupling iteration %d: relative residual %.3e", k, rel)
-        if not np.all(np.isfinite(x_tilde)):
-            raise CouplingDivergence(f"non-finite interface displacement at iteration {k}",
+        if not all(np.all(np.isfinite(v)) for v in (x_tilde, *quantities.values())):
+            raise CouplingDivergence(f"non-finite interface values at iteration {k}",
                                      residuals)
-        if rel <= options.tolerance or norm_r <= options.absolute_tolerance:
+        if criterion.satisfied(measures, frozenset(quantities)):
             accelerator.end_step()
-            return PicardResult(x_tilde, k, residuals)
+            return PicardResult(x_tilde, k, residuals, quantities)
         # A diverging iterate grows with its residual, so the absolute norm tells.
         if norm_r > options.divergence_factor * first_norm:
             raise CouplingDivergence(f"residual norm grew {norm_r / first_norm:.3g}x in {k} "
                                      "iterations", residuals)
         x = accelerator.next_iterate(x, x_tilde)
-    raise CouplingDivergence(f"no convergence to {options.tolerance:g} in "
+    raise CouplingDivergence(f"no convergence ({criterion.describe()}) in "
                              f"{options.max_iterations} iterations", residuals)

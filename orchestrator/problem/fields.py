@@ -7,7 +7,7 @@ The config dataclasses of :mod:`orchestrator.problem.scene` and
 from __future__ import annotations
 
 from dataclasses import field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 
 class SceneError(ValueError):
@@ -21,8 +21,17 @@ def quantity(default: Any, unit: str = "1", lo: float | None = None, hi: float |
                                                 hi_open=hi_open, doc=doc))
 
 
-def choice(default: str, choices: Sequence[str], doc: str = "") -> Any:
-    return field(default=default, metadata=dict(choices=tuple(choices), doc=doc))
+def choice(default: str, choices: Sequence[str] | Callable[[], Sequence[str]], doc: str = "") -> Any:
+    """A string field with its valid names; ``choices`` may be a callable that returns them
+    when a value is checked (a registry of a package the declaring module must not import)."""
+    return field(default=default, metadata=dict(
+        choices=choices if callable(choices) else tuple(choices), doc=doc))
+
+
+def choices_of(meta: Any) -> tuple[str, ...]:
+    """The valid names of a :func:`choice` field's metadata."""
+    names = meta["choices"]
+    return tuple(names()) if callable(names) else names
 
 
 def integer(default: int, lo: int, hi: int | None = None, doc: str = "") -> Any:

@@ -14,21 +14,21 @@ Example
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import tomli_w
 
-from .fields import SceneError, choice, integer, quantity
+from .fields import SceneError, choice, choices_of, integer, quantity
 from orchestrator.problem.geometry import GeometryConfig, cross_section
 from orchestrator.problem.units import to_si
 
 MESH_LEVELS = ("draft", "coarse", "medium", "fine")
 FIDELITIES = ("3d", "slice", "auto")
-COUPLING_METHODS = ("constant", "aitken", "iqn-ils")
 SOLID_DYNAMICS = ("quasi-static", "dynamic")
 
 
@@ -76,15 +76,50 @@ class NumericsConfig:
     vtu_interval: int = integer(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
 
 
+def _coupling_registry(name: str) -> Callable[[], tuple[str, ...]]:
+    """The keys of the registry ``orchestrator.coupling.<name>``, read when a value is
+    checked: coupling/ builds on problem/, so problem/ must not import it at import time."""
+    def names() -> tuple[str, ...]:
+        return tuple(getattr(importlib.import_module("orchestrator.coupling"), name))
+    return names
+
+
 @dataclass(frozen=True)
 class CouplingConfig:
-    method: str = choice("iqn-ils", COUPLING_METHODS, doc="Picard acceleration")
-    tolerance: float = quantity(1e-4, "1", 0.0, 1.0, doc="relative interface displacement residual")
+    """Picard iterations of a time step: accelerator, convergence test and safeguards.
+
+    The same object is the coupling's settings (``orchestrator.coupling.CouplingOptions``);
+    made directly, it checks its fields as a scene does (:class:`SceneError`).
+    """
+
+    method: str = choice("iqn-ils", _coupling_registry("ACCELERATORS"), doc="Picard acceleration")
+    convergence: str = choice("relative-or-absolute", _coupling_registry("CONVERGENCE"),
+                              doc="convergence test (orchestrator.coupling.convergence)")
+    converge_on: str = choice("interface", _coupling_registry("QUANTITY_SETS"),
+                              doc="quantities the relative test reads: x only, or all reported")
+    tolerance: float = quantity(1e-4, "1", 0.0, 1.0, doc="relative residual |x~ - x| / |x~|")
     absolute_tolerance: float = quantity(0.0, "m", 0.0, lo_open=False,
-                                   doc="or absolute residual norm (0: relative only)")
+                                         doc="absolute residual norm of x (0: relative only)")
     max_iterations: int = integer(50, 1, doc="Picard iterations per time step")
     relaxation: float = quantity(0.5, "1", 0.0, 1.0, hi_open=False,
-                           doc="constant relaxation factor / Aitken's first factor")
+                                 doc="constant factor / Aitken's first / IQN-ILS's first step")
+    reuse_steps: int = integer(8, 0, doc="IQN-ILS: past time steps whose columns are reused")
+    max_columns: int = integer(50, 1, doc="IQN-ILS: most secant columns in one estimate")
+    filter_limit: float = quantity(1e-3, "1", 0.0, 1.0, doc="IQN-ILS QR2 filter: drop a column "
+                                   "whose part orthogonal to the newer ones is < limit x its norm")
+    reuse_reset_factor: float = quantity(
+        10.0, "1", 1.0, lo_open=False, doc="IQN-ILS: drop reused columns when the residual "
+        "grows this much and the step's own columns alone predict a smaller one")
+    divergence_factor: float = quantity(1e4, "1", 1.0, doc="stop when |r| exceeds this x the first |r|")
+    predictor_order: int = integer(2, 0, 2, doc="first iterate: extrapolation order in time")
+    inadmissible_strikes: int = integer(3, 1, doc="stop after this many refused estimates in a row")
+
+    def __post_init__(self):
+        for f in fields(self):
+            _check_field(f"coupling.{f.name}", getattr(self, f.name), f.metadata)
+        if self.convergence == "absolute" and self.absolute_tolerance <= 0:
+            raise SceneError("coupling.absolute_tolerance = 0 must be > 0 for "
+                             "coupling.convergence = 'absolute'")
 
 
 @dataclass(frozen=True)
@@ -151,8 +186,8 @@ def _range_text(meta: Mapping[str, Any]) -> str:
 def _check_field(key: str, value: Any, meta: Mapping[str, Any]) -> Any:
     """Convert one raw value to its SI type and check its range."""
     if "choices" in meta:
-        if value not in meta["choices"]:
-            raise SceneError(f"{key} = {value!r} is not one of {', '.join(meta['choices'])}")
+        if value not in choices_of(meta):
+            raise SceneError(f"{key} = {value!r} is not one of {', '.join(choices_of(meta))}")
         return value
     if meta.get("integer"):
         if isinstance(value, float) and value.is_integer():
@@ -290,7 +325,7 @@ def describe_keys() -> str:
     for section, cls in SECTIONS.items():
         for f in fields(cls):
             meta = f.metadata
-            valid = (", ".join(meta["choices"]) if "choices" in meta else _range_text(meta))
+            valid = (", ".join(choices_of(meta)) if "choices" in meta else _range_text(meta))
             unit = meta.get("unit", "")
             unit = "" if unit in ("1", "") else unit
             lines.append(f"{section}.{f.name:<22} {str(f.default):<12} {unit:<7} {valid:<16} "

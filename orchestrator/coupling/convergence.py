@@ -1,0 +1,142 @@
+"""Convergence criteria of a time step's coupling iterations, built by name.
+
+An iteration measures each exchanged quantity by its change: the interface quantity ``x``
+(the one the accelerator works on) by ``r = x~ - x``, and each further quantity an
+operator reports (the fluid's interface pressure, say; see
+:class:`orchestrator.coupling.Evaluation`) by its change since the previous evaluation of
+the step, ``q_k - q_{k-1}``. A quantity has no measure before its second evaluation.
+
+Criteria (registry :data:`CONVERGENCE`, built by :func:`make_criterion`):
+
+- ``relative``: ``|r_q|_2 <= tolerance |q_new|_2`` for every measured quantity (as
+  preCICE's ``relative-convergence-measure``);
+- ``absolute``: ``|r_x|_2 <= absolute_tolerance`` on the interface quantity (its unit);
+- ``relative-or-absolute``: either of them.
+
+Which quantities ``relative`` reads (:data:`QUANTITY_SETS`): ``interface`` (``x`` only) or
+``all`` (``x`` and every reported quantity). The absolute test reads ``x`` only, since
+the reported quantities have other units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable, Mapping, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .options import CouplingOptions
+
+#: Name of the interface quantity (the accelerated one) among the measures.
+INTERFACE = "x"
+
+
+@dataclass(frozen=True)
+class Measure:
+    """One quantity's change in one iteration.
+
+    Parameters
+    ----------
+    change : float
+        ``|q_new - q_old|_2`` (the quantity's unit).
+    size : float
+        ``|q_new|_2`` (the quantity's unit).
+    """
+
+    change: float
+    size: float
+
+    @property
+    def relative(self) -> float:
+        """change / size (1); 0 for no change, inf for a change of a zero quantity."""
+        if self.size > 0:
+            return self.change / self.size
+        return 0.0 if self.change == 0 else float(np.inf)
+
+
+def measure(new: np.ndarray, old: np.ndarray) -> Measure:
+    """The :class:`Measure` of a quantity that went from ``old`` to ``new``."""
+    return Measure(float(np.linalg.norm(np.asarray(new) - np.asarray(old))),
+                   float(np.linalg.norm(new)))
+
+
+class Criterion(Protocol):
+    """What :func:`orchestrator.coupling.solve_step` needs of a convergence criterion."""
+
+    def satisfied(self, measures: Mapping[str, Measure], reported: frozenset[str]) -> bool:
+        """Whether the iteration converged; ``reported`` names every quantity the operator
+        returns (a reported quantity without a measure yet is not converged)."""
+        ...
+
+    def describe(self) -> str:
+        """A short text for messages, e.g. ``"relative 1e-05 on x, pressure"``."""
+        ...
+
+
+@dataclass(frozen=True)
+class RelativeNorm:
+    """``|r_q| <= tolerance |q|`` for ``x`` and, with ``every_quantity``, each reported one."""
+
+    tolerance: float
+    every_quantity: bool = False
+
+    def satisfied(self, measures, reported):
+        names = {INTERFACE} | (set(reported) if self.every_quantity else set())
+        return all(n in measures and measures[n].relative <= self.tolerance for n in names)
+
+    def describe(self):
+        return f"relative {self.tolerance:g} on {'all quantities' if self.every_quantity else 'x'}"
+
+
+@dataclass(frozen=True)
+class AbsoluteNorm:
+    """``|r_x| <= tolerance`` (the interface quantity's unit)."""
+
+    tolerance: float
+
+    def satisfied(self, measures, reported):
+        return INTERFACE in measures and measures[INTERFACE].change <= self.tolerance
+
+    def describe(self):
+        return f"absolute {self.tolerance:g} on x"
+
+
+@dataclass(frozen=True)
+class AnyOf:
+    """Converged when one of ``criteria`` is."""
+
+    criteria: tuple
+
+    def satisfied(self, measures, reported):
+        return any(c.satisfied(measures, reported) for c in self.criteria)
+
+    def describe(self):
+        return " or ".join(c.describe() for c in self.criteria)
+
+
+def _relative(o: CouplingOptions) -> Criterion:
+    return RelativeNorm(o.tolerance, o.converge_on == "all")
+
+
+def _absolute(o: CouplingOptions) -> Criterion:
+    return AbsoluteNorm(o.absolute_tolerance)
+
+
+def _either(o: CouplingOptions) -> Criterion:
+    return AnyOf((_relative(o), _absolute(o)))
+
+
+#: Criterion builders by name (the scene key ``coupling.convergence``).
+CONVERGENCE: dict[str, Callable[[CouplingOptions], Criterion]] = {
+    "relative": _relative, "absolute": _absolute, "relative-or-absolute": _either}
+
+#: Quantities the relative test reads (the scene key ``coupling.converge_on``).
+QUANTITY_SETS: dict[str, str] = {
+    "interface": "the interface quantity x (the accelerated one) only",
+    "all": "x and every quantity the operator reports (e.g. the fluid's pressure)"}
+
+
+def make_criterion(options: CouplingOptions) -> Criterion:
+    """The criterion named by ``options.convergence``."""
+    return CONVERGENCE[options.convergence](options)
