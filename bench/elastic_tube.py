@@ -182,8 +182,13 @@ def run(options, windows: int = WINDOWS, fluid: TubeFluid | None = None) -> dict
     Returns the iterations per converged window, the outlet pressure per window, and the
     error text if a window failed (the run stops there).
     """
-    from orchestrator.coupling import (CouplingDivergence, Evaluation, make_accelerator, predict,
-                                       solve_step)
+    from orchestrator.coupling import (
+        CouplingDivergence,
+        Evaluation,
+        make_accelerator,
+        predict,
+        solve_step,
+    )
 
     fluid = fluid or TubeFluid()
     state = fluid.initial()
@@ -196,7 +201,7 @@ def run(options, windows: int = WINDOWS, fluid: TubeFluid | None = None) -> dict
         t_next = (w + 1) * DT
         trial: dict = {}
 
-        def operator(a: np.ndarray) -> Evaluation:
+        def operator(a: np.ndarray, state=state, t_next=t_next, trial=trial) -> Evaluation:
             u, p = fluid.step(state, a, DT, t_next)
             trial.update(u=u, p=p)
             return Evaluation(ring_area(p), {"pressure": p})

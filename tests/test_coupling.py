@@ -99,7 +99,7 @@ def test_qr2_filter_keeps_a_small_new_column_that_adds_a_direction():
     rng = np.random.default_rng(4)
     big = rng.normal(size=(N, 3))
     small = 1e-6 * (0.8 * big[:, 0] / np.linalg.norm(big[:, 0]) + 0.6 * np.eye(N)[:, 0])
-    keep, _, R = qr2_filter(np.column_stack([small, big]), 1e-3, 50)
+    keep = qr2_filter(np.column_stack([small, big]), 1e-3, 50)[0]
     assert 0 in keep.tolist()
     assert np.linalg.norm(small) < 1e-3 * np.linalg.norm(np.column_stack([small, big]), 2)
 

@@ -58,6 +58,12 @@ def test_overrides_are_typed_and_win_over_the_file():
     ("numerics.steps_per_cycle=4.5", ["numerics.steps_per_cycle", "integer"]),
     ("numerics.mesh=huge", ["numerics.mesh", "coarse, medium, fine"]),
     ("coupling.method=newton", ["coupling.method", "iqn-ils"]),
+    ("coupling.convergence=l2", ["coupling.convergence", "relative, absolute"]),
+    ("coupling.filter_limit=0", ["coupling.filter_limit", "(0, 1)"]),
+    ("coupling.max_columns=0", ["coupling.max_columns", "[1, inf)"]),
+    ("coupling.reuse_reset_factor=0.5", ["coupling.reuse_reset_factor", "[1, inf)"]),
+    ("coupling.predictor_order=3", ["coupling.predictor_order", "[0, 2]"]),
+    ("coupling.convergence='absolute'", ["coupling.absolute_tolerance", "> 0"]),
     ("fluid.viscosity=1", ["fluid.viscosity", "valid keys", "mu"]),
     ("solver.x=1", ["solver", "valid top-level keys"]),
     ("geometry.cell_height='2 inch'", ["geometry.cell_height", "inch", "mm"]),
@@ -137,19 +143,3 @@ def test_every_coupling_key_reaches_the_coupling_options():
     assert all(values[f.name] != f.default for f in fields(CouplingConfig))
     opts = coupling_options(load_scene(DEFAULT, [f"coupling.{k}={v!r}" for k, v in values.items()]))
     assert {k: getattr(opts, k) for k in values} == values
-
-
-@pytest.mark.parametrize("override, words", [
-    ("coupling.convergence=l2", ["coupling.convergence", "relative, absolute"]),
-    ("coupling.filter_limit=0", ["coupling.filter_limit", "(0, 1)"]),
-    ("coupling.max_columns=0", ["coupling.max_columns", "[1, inf)"]),
-    ("coupling.reuse_reset_factor=0.5", ["coupling.reuse_reset_factor", "[1, inf)"]),
-    ("coupling.predictor_order=3", ["coupling.predictor_order", "[0, 2]"]),
-    ("coupling.convergence='absolute'", ["coupling.absolute_tolerance", "> 0"]),
-])
-def test_bad_coupling_keys_name_key_and_range(override, words):
-    with pytest.raises(SceneError) as err:
-        load_scene(DEFAULT, [override])
-    assert "\n" not in str(err.value)
-    for w in words:
-        assert w in str(err.value)

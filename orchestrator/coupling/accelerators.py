@@ -16,11 +16,14 @@ The residual is ``r = x~ - x``.
   a threshold relative to the whole matrix dropped them and the run failed in window 8),
   at most ``max_columns`` of them. Reused columns describe the interface Jacobian of
   earlier states; when an estimate made with them makes the residual grow by more than
-  ``reuse_reset_factor`` and they predict the newest secant pair worse than the step's
-  own columns alone, they are dropped (measured: at 12 steps per cycle the columns of the
-  loading phase sent the unloading steps' residual from 0.16 to 1.7 and on to
-  divergence; dropping them on any growth instead threw away good history on the
-  elastic tube).
+  ``reuse_reset_factor`` and they predict the newest secant pair (its output change from
+  its residual change) worse than the step's own columns alone -- worse than no
+  information in the directions the step has not seen -- they are dropped. Measured: at
+  12 steps per cycle the columns of the loading phase sent the unloading steps' residual
+  from 0.16 to 1.7 and on to divergence (QR1 filter); on the elastic tube dropping them
+  on any growth threw away good history (QR1: failure in window 20; QR2 with factor 1
+  and this test: divergence in window 53), while factor 10 never drops them there and
+  still drops stale ones on a Jacobian switch (tests/test_extremes.py).
 
 The iteration history (V, W of past steps) is plain arrays that a checkpoint can store.
 """

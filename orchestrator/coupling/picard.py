@@ -4,7 +4,11 @@ Each time step solves the interface fixed point ``x = H(x)``, where ``x`` is the
 displacement (m, flattened), ``H`` runs the fluid with the wall at ``x`` and then the solid
 under the resulting traction, and returns the solid's interface displacement ``x~``.
 The residual is ``r = x~ - x``; the accelerators
-(:mod:`orchestrator.coupling.accelerators`) propose the next ``x``.
+(:mod:`orchestrator.coupling.accelerators`) propose the next ``x``. The step has converged
+when the criterion named by ``options.convergence``
+(:mod:`orchestrator.coupling.convergence`) holds; an operator may return an
+:class:`Evaluation`, ``x~`` with further exchanged quantities (the fluid's pressure, say)
+that the criterion measures too.
 
 Safeguards
 ----------
@@ -25,8 +29,8 @@ Safeguards
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence, Union
 
 import numpy as np
 
@@ -86,7 +90,7 @@ class Evaluation:
     quantities: Mapping[str, np.ndarray] = field(default_factory=dict)
 
 
-Operator = Callable[[np.ndarray], Union[np.ndarray, Evaluation]]
+Operator = Callable[[np.ndarray], np.ndarray | Evaluation]
 
 
 @dataclass

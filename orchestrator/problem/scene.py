@@ -97,7 +97,8 @@ class CouplingConfig:
                               doc="convergence test (orchestrator.coupling.convergence)")
     converge_on: str = choice("interface", _coupling_registry("QUANTITY_SETS"),
                               doc="quantities the relative test reads: x only, or all reported")
-    tolerance: float = quantity(1e-4, "1", 0.0, 1.0, doc="relative residual |x~ - x| / |x~|")
+    tolerance: float = quantity(1e-4, "1", 0.0, 1.0,
+                                doc="relative change |q_new - q_old| / |q_new| of each measured q")
     absolute_tolerance: float = quantity(0.0, "m", 0.0, lo_open=False,
                                          doc="absolute residual norm of x (0: relative only)")
     max_iterations: int = integer(50, 1, doc="Picard iterations per time step")
@@ -108,8 +109,8 @@ class CouplingConfig:
     filter_limit: float = quantity(1e-3, "1", 0.0, 1.0, doc="IQN-ILS QR2 filter: drop a column "
                                    "whose part orthogonal to the newer ones is < limit x its norm")
     reuse_reset_factor: float = quantity(
-        10.0, "1", 1.0, lo_open=False, doc="IQN-ILS: drop reused columns when the residual "
-        "grows this much and the step's own columns alone predict a smaller one")
+        10.0, "1", 1.0, lo_open=False, doc="IQN-ILS: when reused columns make |r| grow more "
+        "than this, drop them if they predict the newest secant pair worse than none")
     divergence_factor: float = quantity(1e4, "1", 1.0, doc="stop when |r| exceeds this x the first |r|")
     predictor_order: int = integer(2, 0, 2, doc="first iterate: extrapolation order in time")
     inadmissible_strikes: int = integer(3, 1, doc="stop after this many refused estimates in a row")
