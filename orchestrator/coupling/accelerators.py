@@ -22,8 +22,9 @@ The residual is ``r = x~ - x``.
   12 steps per cycle the columns of the loading phase sent the unloading steps' residual
   from 0.16 to 1.7 and on to divergence (QR1 filter); on the elastic tube dropping them
   on any growth threw away good history (QR1: failure in window 20; QR2 with factor 1
-  and this test: divergence in window 53), while factor 10 never drops them there and
-  still drops stale ones on a Jacobian switch (tests/test_extremes.py).
+  and this test: divergence in window 53); factor 10 never drops them there. On a
+  switch of Jacobian (tests/test_extremes.py) factor 1 drops the stale columns (14
+  iterations for the first new step, as a fresh start), factor 10 keeps them (16).
 
 The iteration history (V, W of past steps) is plain arrays that a checkpoint can store.
 """
@@ -48,7 +49,9 @@ class Accelerator(Protocol):
 
     def next_iterate(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray: ...
 
-    def end_step(self) -> None: ...
+    def end_step(self, x: np.ndarray, x_tilde: np.ndarray) -> None:
+        """The step converged at ``x`` with output ``x_tilde`` (not passed to next_iterate)."""
+        ...
 
     def state(self) -> dict[str, np.ndarray]: ...
 
@@ -67,7 +70,7 @@ class ConstantRelaxation:
     def next_iterate(self, x: np.ndarray, x_tilde: np.ndarray) -> np.ndarray:
         return x + self.omega0 * (x_tilde - x)
 
-    def end_step(self) -> None:
+    def end_step(self, x: np.ndarray, x_tilde: np.ndarray) -> None:
         pass
 
     def state(self) -> dict[str, np.ndarray]:
@@ -220,7 +223,12 @@ class IQNILS:
         self.past = []
         return self._estimate()
 
-    def end_step(self) -> None:
+    def end_step(self, x: np.ndarray, x_tilde: np.ndarray) -> None:
+        """Keep the step's columns, the converged iteration's secant pair included (the
+        closest to the solution), for the next ``reuse_steps`` steps."""
+        if self.r_prev is not None:
+            self.v_cols.append((x_tilde - x) - self.r_prev)
+            self.w_cols.append(x_tilde - self.xt_prev)
         if self.v_cols and self.options.reuse_steps > 0:
             self.past.append((np.column_stack(self.v_cols), np.column_stack(self.w_cols)))
             self.past = self.past[-self.options.reuse_steps:]

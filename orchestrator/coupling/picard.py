@@ -195,7 +195,7 @@ def solve_step(operator: Operator, x0: np.ndarray, accelerator: Accelerator,
             raise CouplingDivergence(f"non-finite interface values at iteration {k}",
                                      residuals)
         if criterion.satisfied(measures, frozenset(quantities)):
-            accelerator.end_step()
+            accelerator.end_step(x, x_tilde)
             return PicardResult(x_tilde, k, residuals, quantities)
         # A diverging iterate grows with its residual, so the absolute norm tells.
         if norm_r > options.divergence_factor * first_norm:
