@@ -2,8 +2,8 @@
 
 Reference: preCICE's published run (tutorials commit 174d2db6) needs 20 iterations in the
 first window and 138 in the first 15 (857 in 100). Measured here with the same settings
-(bench/elastic_tube.py, configuration ``precice``): 20 and 151; with our defaults: 151 in
-the first 15 windows (676 in 100, fewer later since the predictor extrapolates).
+(bench/elastic_tube.py, configuration ``precice``): 20 and 146 (893 in 100); with our
+defaults: 22 and 141 (645 in 100: fewer later, since the predictor extrapolates).
 """
 
 import importlib.util
@@ -47,7 +47,7 @@ def test_fluid_failure_is_a_non_finite_state():
     assert np.all(np.isnan(u)) and np.all(np.isnan(p))
 
 
-@pytest.mark.parametrize("config, first, total", [("precice", 20, 151), ("defaults", 22, 151)])
+@pytest.mark.parametrize("config, first, total", [("precice", 20, 146), ("defaults", 22, 141)])
 def test_iqn_ils_converges_every_window_near_the_measured_count(config, first, total):
     """Every window converges (relative 1e-5 on area and pressure). Counts are exact
     integers here; a different BLAS may move an iteration by one in some windows, so the
