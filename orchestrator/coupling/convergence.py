@@ -76,31 +76,22 @@ class Criterion(Protocol):
 
 
 @dataclass(frozen=True)
-class RelativeNorm:
-    """``|r_q| <= tolerance |q|`` for ``x`` and, with ``every_quantity``, each reported one."""
+class NormBelow:
+    """``|r_q| <= tolerance |q|`` (``relative``) or ``|r_q| <= tolerance`` for ``x`` and,
+    with ``every_quantity``, for each reported quantity too."""
 
     tolerance: float
+    relative: bool = True
     every_quantity: bool = False
 
     def satisfied(self, measures, reported):
         names = {INTERFACE} | (set(reported) if self.every_quantity else set())
-        return all(n in measures and measures[n].relative <= self.tolerance for n in names)
+        key = (lambda m: m.relative) if self.relative else (lambda m: m.change)
+        return all(n in measures and key(measures[n]) <= self.tolerance for n in names)
 
     def describe(self):
-        return f"relative {self.tolerance:g} on {'all quantities' if self.every_quantity else 'x'}"
-
-
-@dataclass(frozen=True)
-class AbsoluteNorm:
-    """``|r_x| <= tolerance`` (the interface quantity's unit)."""
-
-    tolerance: float
-
-    def satisfied(self, measures, reported):
-        return INTERFACE in measures and measures[INTERFACE].change <= self.tolerance
-
-    def describe(self):
-        return f"absolute {self.tolerance:g} on x"
+        kind = "relative" if self.relative else "absolute"
+        return f"{kind} {self.tolerance:g} on {'all quantities' if self.every_quantity else 'x'}"
 
 
 @dataclass(frozen=True)
@@ -117,11 +108,11 @@ class AnyOf:
 
 
 def _relative(o: CouplingOptions) -> Criterion:
-    return RelativeNorm(o.tolerance, o.converge_on == "all")
+    return NormBelow(o.tolerance, every_quantity=o.converge_on == "all")
 
 
 def _absolute(o: CouplingOptions) -> Criterion:
-    return AbsoluteNorm(o.absolute_tolerance)
+    return NormBelow(o.absolute_tolerance, relative=False)
 
 
 def _either(o: CouplingOptions) -> Criterion:
