@@ -2,7 +2,7 @@
 
 Issue 4 section 6: at each mesh level and for each Picard acceleration, the default scene
 runs its first ``--steps`` time steps (default 9: the first quarter cycle at 36 steps per
-cycle, the loading ramp) as a real coupled run (``CoupledRun(...).run()``, no VTU output,
+cycle, the loading ramp) as a real coupled run (``openfoam_run(...).run()``, no VTU output,
 in a temporary directory). Reported per run: coupling iterations per step (mean / max),
 wall time per step split into the fluid solver, the solid solver and everything else
 (goal: other < 15 % of the wall time), seconds per fluid run, and the last step's
@@ -63,7 +63,8 @@ def measure(level: str, method: str, steps: int | None, relaxation: float, out: 
     """One coupled run in ``out``; ``steps`` None: the default scene's whole length."""
     import numpy as np
 
-    from orchestrator.models.fsi import CoupledRun, RunFailed
+    from orchestrator.models.driver import RunFailed
+    from orchestrator.models.fsi import openfoam_run
     from orchestrator.outputs.history import read_history
 
     overrides = [f"numerics.mesh={level}", f"coupling.method={method}", "numerics.vtu_interval=0"]
@@ -77,13 +78,13 @@ def measure(level: str, method: str, steps: int | None, relaxation: float, out: 
         assert scene.n_steps == steps, (scene.n_steps, steps)
 
     t0 = time.perf_counter()
-    run = CoupledRun(scene, out)
+    run = openfoam_run(scene, out)
     t_setup = time.perf_counter() - t0
     # Count and time the pieces (instance attributes only; the library is untouched).
     calls: dict = {}
-    run.runner.step = _timed(run.runner.step, calls, "fluid_runs")
-    run.cell.solve = _timed(run.cell.solve, calls, "solid_solves")
-    run.runner.accept = _timed(run.runner.accept, calls, "fluid_accept")
+    run.fluid.step = _timed(run.fluid.step, calls, "fluid_runs")
+    run.solid.step = _timed(run.solid.step, calls, "solid_solves")
+    run.fluid.accept = _timed(run.fluid.accept, calls, "fluid_accept")
     run._save_checkpoint = _timed(run._save_checkpoint, calls, "checkpoint")
     run._record = _timed(run._record, calls, "record")
     run.accelerator.next_iterate = _timed(run.accelerator.next_iterate, calls, "accelerator")
@@ -115,8 +116,9 @@ def measure(level: str, method: str, steps: int | None, relaxation: float, out: 
     row = {
         "study": "steps" if steps is not None else "full", "level": level, "method": method,
         "relaxation": scene.coupling.relaxation,
-        "solid_hexes": len(run.meshes.solid.hexes), "fluid_cells": len(run.meshes.fluid.cells),
-        "interface_nodes": len(run.iface), "steps_requested": scene.n_steps, "steps_done": done,
+        "solid_hexes": len(run.solid.mesh.hexes),
+        "fluid_cells": len(run.fluid.runner.case.mesh.cells),
+        "interface_nodes": len(run.solid.nodes), "steps_requested": scene.n_steps, "steps_done": done,
         "status": status,
         "iters_mean": float(its.mean()) if its.size else math.nan,
         "iters_max": int(its.max()) if its.size else 0,
