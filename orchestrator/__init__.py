@@ -65,7 +65,7 @@ _EXPORTS = {
     "SolidFailed": "orchestrator.coupling.participants",
     # workflows
     "run_scene": "orchestrator.workflows.simulate",
-    "choose_fidelity": "orchestrator.workflows.fidelity",
+    "choose_fidelity": "orchestrator.problem.fidelity",
     "load_sweep": "orchestrator.workflows.sweep",
     "run_sweep": "orchestrator.workflows.sweep",
     "write_report": "orchestrator.workflows.report",
@@ -106,7 +106,7 @@ if TYPE_CHECKING:
     from orchestrator.problem.mesh import build_meshes
     from orchestrator.problem.pi_groups import pi_groups
     from orchestrator.problem.scene import Scene, load_scene, scene_from_dict, write_scene
-    from orchestrator.workflows.fidelity import choose_fidelity
+    from orchestrator.problem.fidelity import choose_fidelity
     from orchestrator.workflows.report import write_report
     from orchestrator.workflows.simulate import run_scene
     from orchestrator.workflows.sweep import load_sweep, run_sweep

@@ -80,13 +80,27 @@ def test_the_import_graph_has_no_cycle():
             visit(node, [node])
 
 
-def test_the_problem_definition_depends_on_no_model_coupling_or_workflow():
-    """problem/ is upstream of everything: a scene can be read without any solver."""
+#: What each orchestrator subpackage may import (besides itself): the data flow
+#: problem -> coupling / outputs -> models -> workflows, never upwards.
+LAYERS = {
+    "problem": set(),
+    "coupling": {"problem"},
+    "outputs": {"problem"},
+    "models": {"problem", "coupling", "outputs"},
+    "workflows": {"problem", "coupling", "outputs", "models"},
+}
+
+
+def test_orchestrator_subpackages_depend_only_downstream():
+    """problem/ (a scene can be read without any solver) is upstream of everything;
+    models/ never import workflows/."""
     for module, deps in import_graph().items():
-        if module.startswith("orchestrator.problem"):
-            bad = {d for d in deps if not d.startswith(("orchestrator.problem", "orchestrator.outputs.layout"))
-                   and d.split(".")[0] == "orchestrator" and d != "orchestrator"}
-            assert not bad, (module, bad)
+        parts = module.split(".")
+        if parts[0] != "orchestrator" or len(parts) < 3:
+            continue
+        allowed = LAYERS[parts[1]] | {parts[1]}
+        bad = {d for d in deps if d.startswith("orchestrator.") and d.split(".")[1] not in allowed}
+        assert not bad, (module, bad)
 
 
 def test_the_public_api_names_resolve():

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from orchestrator.workflows.fidelity import SLENDER, choose_fidelity
+from orchestrator.problem.fidelity import SLENDER, choose_fidelity
 from orchestrator.models.driver import RunFailed
 from orchestrator.problem.pi_groups import REYNOLDS_STOKES, SOLID_INERTIA_QUASI_STATIC
 from orchestrator.problem.scene import load_scene

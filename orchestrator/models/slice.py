@@ -55,6 +55,7 @@ from orchestrator.models.driver import (CLOSURE_LIMIT, RUN_COLUMNS, CavityClosed
 from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint
 from orchestrator.outputs.layout import SLICE_TABLE_FILE
 from orchestrator.outputs.history import HISTORY_FILE, History
+from orchestrator.problem.fidelity import choose_fidelity
 from orchestrator.problem.mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
 from orchestrator.problem.scene import Scene, SceneError, scene_to_dict, write_scene
 from orchestrator.models.solid_cell import materials
@@ -489,8 +490,6 @@ class SliceRun:
     logs = None
 
     def __init__(self, scene: Scene, out: str | Path, resume: bool = False):
-        from orchestrator.workflows.fidelity import choose_fidelity
-
         check_slice_scene(scene)
         self.scene = scene
         # The slice model neglects inertia and 3D end effects: say so where the groups do.

@@ -82,7 +82,7 @@ def cmd_pi(args: argparse.Namespace) -> int:
         if key != "regime":
             print(f"{key:<20} {value:.6g}" if isinstance(value, float) else f"{key:<20} {value}")
     print(f"regime: {groups.regime()}")
-    from orchestrator.workflows.fidelity import choose_fidelity
+    from orchestrator.problem.fidelity import choose_fidelity
 
     choice = choose_fidelity(load_scene(args.scene, args.overrides))
     print(f"fidelity = auto would run: {choice.model} ({'; '.join(choice.reasons)})")

@@ -3,7 +3,7 @@
 ``numerics.fidelity`` picks the model: ``"3d"`` (the coupled OpenFOAM + solid run,
 :mod:`orchestrator.models.fsi`), ``"slice"`` (plane-strain sections + 1D lubrication flow,
 :mod:`orchestrator.models.slice`) or ``"auto"`` (the cheapest valid one, chosen by
-:func:`orchestrator.workflows.fidelity.choose_fidelity` from the Pi groups and the geometry; the
+:func:`orchestrator.problem.fidelity.choose_fidelity` from the Pi groups and the geometry; the
 choice and its reasons go into ``summary.json`` under ``"fidelity"``).
 
 Before any model runs, :func:`orchestrator.models.feasibility.check_feasible` refuses a
@@ -48,7 +48,7 @@ def run_scene(scene: Scene, out: str | Path, resume: bool = False, progress: boo
         check_feasible(scene)
     fidelity = {"requested": scene.numerics.fidelity, "model": scene.numerics.fidelity}
     if scene.numerics.fidelity == "auto":
-        from orchestrator.workflows.fidelity import choose_fidelity
+        from orchestrator.problem.fidelity import choose_fidelity
 
         choice = choose_fidelity(scene)
         scene = choice.apply(scene)
