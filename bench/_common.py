@@ -12,8 +12,8 @@ import math
 import os
 import signal
 import subprocess
+from collections.abc import Callable, Hashable
 from pathlib import Path
-from typing import Callable, Hashable
 
 
 def to_float(v) -> float:

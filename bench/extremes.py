@@ -35,7 +35,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import fmt, merge_json, print_table, run_budgeted, to_float as _f, write_csv
+from _common import fmt, merge_json, print_table, run_budgeted, write_csv
+from _common import to_float as _f
 
 RESULTS = Path(__file__).parent / "results"
 SCENE = Path(__file__).resolve().parents[1] / "cases" / "default.toml"

@@ -24,10 +24,10 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 
 
 def measure(level: str, steps: int, modified: bool) -> dict:
-    from solid import NewtonOptions, pardiso_available
+    from orchestrator.models.solid_cell import SolidCell
     from orchestrator.problem.mesh import build_meshes
     from orchestrator.problem.scene import load_scene
-    from orchestrator.models.solid_cell import SolidCell
+    from solid import NewtonOptions, pardiso_available
 
     scene = load_scene(Path(__file__).parents[1] / "cases" / "default.toml",
                        [f"numerics.mesh={level}"])

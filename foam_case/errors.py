@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass

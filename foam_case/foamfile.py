@@ -30,7 +30,7 @@ import logging
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Union
+from typing import Any, Literal
 
 import numpy as np
 
@@ -134,7 +134,7 @@ class FoamHeader:
             raise ValueError(f"FoamHeader.format: 'ascii' or 'binary', got {self.format!r}")
 
 
-Body = Union[dict, np.ndarray, FaceList]
+Body = dict | np.ndarray | FaceList
 
 
 @dataclass(frozen=True, eq=False)

@@ -91,8 +91,13 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:
     from orchestrator.coupling.accelerators import ACCELERATORS, make_accelerator
     from orchestrator.coupling.options import CouplingOptions
-    from orchestrator.coupling.participants import (FluidFailed, FluidParticipant, ParticipantError,
-                                                    SolidFailed, SolidParticipant)
+    from orchestrator.coupling.participants import (
+        FluidFailed,
+        FluidParticipant,
+        ParticipantError,
+        SolidFailed,
+        SolidParticipant,
+    )
     from orchestrator.coupling.picard import solve_step
     from orchestrator.models.driver import STATUSES, CavityClosed, RunFailed, RunResult
     from orchestrator.models.dry import run_dry_cell
@@ -102,11 +107,11 @@ if TYPE_CHECKING:
     from orchestrator.models.solid_cell import CellSolid
     from orchestrator.models.squeeze_film import SqueezeFilmFluid, squeeze_film_run
     from orchestrator.outputs.history import read_history
+    from orchestrator.problem.fidelity import choose_fidelity
     from orchestrator.problem.fields import SceneError
     from orchestrator.problem.mesh import build_meshes
     from orchestrator.problem.pi_groups import pi_groups
     from orchestrator.problem.scene import Scene, load_scene, scene_from_dict, write_scene
-    from orchestrator.problem.fidelity import choose_fidelity
     from orchestrator.workflows.report import write_report
     from orchestrator.workflows.simulate import run_scene
     from orchestrator.workflows.sweep import load_sweep, run_sweep

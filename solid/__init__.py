@@ -24,11 +24,11 @@ Example::
     volume = enclosed_volume(model, state, cavity, axis=0)  # m^3
 """
 
+from . import outputs as _outputs
 from .linalg import LinearSolver, pardiso_available
 from .loads import DeadTraction, FacetSet, FollowerPressure, Loads
 from .materials import Material, NeoHookean, SaintVenantKirchhoff
 from .model import SolidModel, hex_gradients, hex_jacobians, hex_volumes, node_dofs
-from . import outputs as _outputs
 from .outputs import *  # noqa: F403 - the output functions, listed in outputs.__all__
 from .solvers import DynamicOptions, DynamicSolver, NewtonOptions, SolveInfo, StaticSolver
 from .state import SolidState

@@ -50,7 +50,7 @@ class FacetSet:
     area_matrix: np.ndarray  #: (K, 4, 4) reference ``int N_a N_b dA``, m^2
 
     @classmethod
-    def from_quads(cls, model: SolidModel, quads: np.ndarray) -> "FacetSet":
+    def from_quads(cls, model: SolidModel, quads: np.ndarray) -> FacetSet:
         """Match (K, 4) node-id quads (any order/orientation) to faces of the model's hexes."""
         quads = np.asarray(quads, dtype=np.int64)
         if quads.ndim != 2 or quads.shape[1] != 4:

@@ -91,8 +91,8 @@ def sym_outer(A: np.ndarray) -> np.ndarray:
     A is (n, 3, 3) symmetric; returns (n, 6, 6).
     """
     i, j = VOIGT_I[:, None], VOIGT_J[:, None]
-    k, l = VOIGT_I[None, :], VOIGT_J[None, :]
-    return 0.5 * (A[:, i, k] * A[:, j, l] + A[:, i, l] * A[:, j, k])
+    k, m = VOIGT_I[None, :], VOIGT_J[None, :]
+    return 0.5 * (A[:, i, k] * A[:, j, m] + A[:, i, m] * A[:, j, k])
 
 
 def voigt(A: np.ndarray) -> np.ndarray:

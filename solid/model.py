@@ -16,12 +16,21 @@ quadrature weights and the element dof map are precomputed once.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
-from .materials import VOIGT_I, VOIGT_J, Material, add_pressure_terms, cofactor3, det3, full_stress_tangent, inv3
+from .materials import (
+    VOIGT_I,
+    VOIGT_J,
+    Material,
+    add_pressure_terms,
+    cofactor3,
+    det3,
+    full_stress_tangent,
+    inv3,
+)
 
 __all__ = ["SolidModel", "KernelResult", "HEX_FACES", "GAUSS_HEX", "hex_shape", "hex_jacobians",
            "hex_gradients", "hex_volumes", "node_dofs"]

@@ -28,12 +28,12 @@ class SolidState:
             raise ValueError("u, v and a must have the same shape (N, 3)")
 
     @classmethod
-    def zeros(cls, n_nodes: int, t: float = 0.0) -> "SolidState":
+    def zeros(cls, n_nodes: int, t: float = 0.0) -> SolidState:
         """Undeformed state at rest."""
         z = np.zeros((n_nodes, 3))
         return cls(z, z, z, t)
 
-    def replace(self, **changes) -> "SolidState":
+    def replace(self, **changes) -> SolidState:
         """Copy with fields changed."""
         return replace(self, **changes)
 
@@ -42,7 +42,7 @@ class SolidState:
         np.savez(path, u=self.u, v=self.v, a=self.a, t=np.float64(self.t))
 
     @classmethod
-    def load(cls, path: str | PathLike) -> "SolidState":
+    def load(cls, path: str | PathLike) -> SolidState:
         """Read a restart file written by :meth:`save`."""
         with np.load(path) as d:
             return cls(d["u"], d["v"], d["a"], float(d["t"]))

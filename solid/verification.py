@@ -14,7 +14,7 @@ from .loads import DeadTraction, FacetSet, FollowerPressure, Loads
 from .materials import Material, NeoHookean, SaintVenantKirchhoff
 from .model import SolidModel, node_dofs
 from .outputs import reaction_force
-from .simple_meshes import box_mesh, boundary_quads, quarter_annulus_mesh, select_quads
+from .simple_meshes import boundary_quads, box_mesh, quarter_annulus_mesh, select_quads
 from .solvers import DynamicOptions, DynamicSolver, NewtonOptions, SolveInfo, StaticSolver
 from .state import SolidState
 

@@ -9,8 +9,16 @@ built by name holds (:func:`make_criterion`, registry :data:`CONVERGENCE`).
 from .accelerators import ACCELERATORS, IQNILS, Accelerator, Aitken, ConstantRelaxation, make_accelerator
 from .convergence import CONVERGENCE, QUANTITY_SETS, Criterion, make_criterion
 from .options import CouplingOptions, coupling_options
-from .picard import (MAX_ADMISSIBLE_HALVINGS, MAX_BACKTRACKS, CouplingDivergence, Evaluation,
-                     InadmissibleIterate, PicardResult, RejectedIterate, solve_step)
+from .picard import (
+                     MAX_ADMISSIBLE_HALVINGS,
+                     MAX_BACKTRACKS,
+                     CouplingDivergence,
+                     Evaluation,
+                     InadmissibleIterate,
+                     PicardResult,
+                     RejectedIterate,
+                     solve_step,
+)
 from .predictors import predict
 
 __all__ = [

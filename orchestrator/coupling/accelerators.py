@@ -205,6 +205,7 @@ class IQNILS:
 
     def _estimate(self) -> np.ndarray:
         """The next iterate from the last residual and every usable column."""
+        assert self.r_prev is not None and self.xt_prev is not None, "no iterate evaluated yet"
         dx = self._correction(self.r_prev, reused=True)
         self.used_past = bool(self.past) and dx is not None
         if dx is None:

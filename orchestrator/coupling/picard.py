@@ -148,9 +148,10 @@ def solve_step(operator: Operator, x0: np.ndarray, accelerator: Accelerator,
         refusals = 0  # halvings for admissibility (cheap: no operator run)
         while True:
             why = admissible(x) if admissible is not None else None
-            if why is not None and halvings == refusals == 0 and x_last is not None:
-                remade = getattr(accelerator, "discard_reused", lambda: None)()
-                if remade is not None:
+            discard: Callable[[], np.ndarray | None] | None = getattr(accelerator, "discard_reused", None)
+            if why is not None and halvings == refusals == 0 and x_last is not None and discard:
+                remade = discard()
+                if remade is not None and admissible is not None:
                     x = remade
                     why = admissible(x)
             if why is not None:

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from orchestrator.models.solid_cell import SolidCell
 from orchestrator.outputs.history import HISTORY_FILE, History
 from orchestrator.outputs.layout import SCENE_FILE, SOLID_SERIES
+from orchestrator.outputs.vtk_series import VtuSeries
 from orchestrator.problem.mesh import build_meshes
 from orchestrator.problem.scene import Scene, write_scene
-from orchestrator.models.solid_cell import SolidCell
-from orchestrator.outputs.vtk_series import VtuSeries
 
 log = logging.getLogger(__name__)
 

@@ -25,8 +25,8 @@ from __future__ import annotations
 import json
 import logging
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 from orchestrator.coupling.participants import SolidFailed
 from orchestrator.models.driver import CLOSURE_LIMIT

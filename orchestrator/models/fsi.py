@@ -51,11 +51,31 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.coupling import (Accelerator, InadmissibleIterate, RejectedIterate, coupling_options,
-                                   make_accelerator, predict, solve_step)
-from orchestrator.coupling.participants import FluidLoads, FluidParticipant, ParticipantError, SolidParticipant
-from orchestrator.models.driver import (CLOSURE_LIMIT, RUN_COLUMNS, CavityClosed, RunFailed, RunResult, Timers,
-                                        prepare_run_dir, run_steps, track_closure)
+from orchestrator.coupling import (
+    Accelerator,
+    InadmissibleIterate,
+    RejectedIterate,
+    coupling_options,
+    make_accelerator,
+    predict,
+    solve_step,
+)
+from orchestrator.coupling.participants import (
+    FluidLoads,
+    FluidParticipant,
+    ParticipantError,
+    SolidParticipant,
+)
+from orchestrator.models.driver import (
+    CLOSURE_LIMIT,
+    RUN_COLUMNS,
+    CavityClosed,
+    RunResult,
+    Timers,
+    prepare_run_dir,
+    run_steps,
+    track_closure,
+)
 from orchestrator.models.foam_fluid import FoamFluid, case_is_current, fluid_config, fluid_hexmesh
 from orchestrator.models.solid_cell import CellSolid, Closure, SolidCell
 from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint

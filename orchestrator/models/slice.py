@@ -43,22 +43,39 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse.linalg
 from scipy.interpolate import RectBivariateSpline
-from tqdm import tqdm
-
-from solid import (FacetSet, FollowerPressure, Loads, NewtonOptions, SolidModel, SolidState,
-                   StaticSolver, jacobian_range, node_dofs, reaction_force, strain_energy)
-from solid import enclosed_volume
 
 from orchestrator.coupling.participants import FluidFailed, SolidFailed
-from orchestrator.models.driver import (CLOSURE_LIMIT, RUN_COLUMNS, CavityClosed, RunResult, Timers,
-                                        prepare_run_dir, run_steps, track_closure)
+from orchestrator.models.driver import (
+    CLOSURE_LIMIT,
+    RUN_COLUMNS,
+    CavityClosed,
+    RunResult,
+    Timers,
+    prepare_run_dir,
+    run_steps,
+    track_closure,
+)
+from orchestrator.models.solid_cell import materials
 from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint
-from orchestrator.outputs.layout import SLICE_TABLE_FILE
 from orchestrator.outputs.history import HISTORY_FILE, History
+from orchestrator.outputs.layout import SLICE_TABLE_FILE
 from orchestrator.problem.fidelity import choose_fidelity
 from orchestrator.problem.mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
-from orchestrator.problem.scene import Scene, SceneError, scene_to_dict, write_scene
-from orchestrator.models.solid_cell import materials
+from orchestrator.problem.scene import Scene, SceneError, scene_to_dict
+from solid import (
+    FacetSet,
+    FollowerPressure,
+    Loads,
+    NewtonOptions,
+    SolidModel,
+    SolidState,
+    StaticSolver,
+    enclosed_volume,
+    jacobian_range,
+    node_dofs,
+    reaction_force,
+    strain_energy,
+)
 
 log = logging.getLogger(__name__)
 # scikit-fem logs every assembly at INFO; a table build does hundreds.
@@ -240,7 +257,7 @@ class SectionTable:
 
     @classmethod
     def build(cls, section: CrossSectionModel, v_max: float, p_max: float,
-              n_v: int | None = None, n_p: int | None = None) -> "SectionTable":
+              n_v: int | None = None, n_p: int | None = None) -> SectionTable:
         """Solve every grid point, continuing along v at p = 0 and from there along +-p
         (``n_v`` x ``n_p`` points; default :data:`N_DISPLACEMENT` x :data:`N_PRESSURE`)."""
         start = time.perf_counter()
@@ -297,7 +314,7 @@ class SectionTable:
         os.replace(tmp, path)
 
     @classmethod
-    def load(cls, path: Path, key: str) -> "SectionTable | None":
+    def load(cls, path: Path, key: str) -> SectionTable | None:
         """The table stored at ``path`` if it was built for ``key``, else None."""
         try:
             with np.load(path) as d:
@@ -314,7 +331,7 @@ def _fill_failed(values: dict[str, np.ndarray], failed: np.ndarray) -> None:
     from the two nearest converged points of their row, and along v (build order) for rows
     with none; their closure is set to 1 (closed), so a run stops before it reaches them."""
     rows_ok = [i for i in range(len(failed)) if not failed[i].all()]
-    for name, a in values.items():
+    for a in values.values():
         for i in range(len(failed)):
             ok = np.flatnonzero(~failed[i])
             if ok.size == 0:

@@ -28,13 +28,27 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from solid import (DynamicOptions, DynamicSolver, FacetSet, Loads, NeoHookean, NewtonOptions,
-                   SaintVenantKirchhoff, SolidModel, SolidState, StaticSolver, SolveInfo,
-                   enclosed_volume, jacobian_range, node_dofs, reaction_force, strain_energy)
-
 from orchestrator.coupling.participants import SolidFailed, SolidStep
 from orchestrator.problem.mesh import MATRIX, TUBE, CellMeshes
 from orchestrator.problem.scene import Scene
+from solid import (
+    DynamicOptions,
+    DynamicSolver,
+    FacetSet,
+    Loads,
+    NeoHookean,
+    NewtonOptions,
+    SaintVenantKirchhoff,
+    SolidModel,
+    SolidState,
+    SolveInfo,
+    StaticSolver,
+    enclosed_volume,
+    jacobian_range,
+    node_dofs,
+    reaction_force,
+    strain_energy,
+)
 
 #: (facet set, displacement component) pairs held at zero.
 ZERO_DISPLACEMENT = (("bottom", 1), ("symmetry_x", 0), ("outer", 0), ("symmetry_z", 2), ("exit", 2))

@@ -21,8 +21,9 @@ to exercise every path of the loop in seconds; OpenFOAM's tests test OpenFOAM.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

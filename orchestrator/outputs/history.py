@@ -9,12 +9,10 @@ from __future__ import annotations
 
 import csv
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
-
-from orchestrator.outputs.layout import HISTORY_FILE
 
 #: Column name -> (unit, meaning). The one place that documents history.csv.
 COLUMNS: dict[str, tuple[str, str]] = {

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from orchestrator.outputs.energy import cycle_energy, steady_cycle
 from orchestrator.outputs.layout import HYSTERESIS_FILE, SUMMARY_FILE
 from orchestrator.problem.scene import Scene
-
 
 
 def _finite_max(values: np.ndarray) -> float:

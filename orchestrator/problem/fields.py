@@ -6,8 +6,9 @@ The config dataclasses of :mod:`orchestrator.problem.scene` and
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 
 class SceneError(ValueError):

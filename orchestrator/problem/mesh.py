@@ -22,15 +22,14 @@ counter-clockwise seen from outside, i.e. right-hand normal pointing out of the 
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 from numpy.typing import NDArray
 
-from orchestrator.problem.geometry import CrossSection, cross_section
-from orchestrator.problem.geometry import GeometryConfig
+from orchestrator.problem.geometry import CrossSection, GeometryConfig, cross_section
 
 log = logging.getLogger(__name__)
 

@@ -17,15 +17,17 @@ import dataclasses
 import importlib
 import math
 import tomllib
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import tomli_w
 
-from .fields import SceneError, choice, choices_of, integer, quantity
 from orchestrator.problem.geometry import GeometryConfig, cross_section
 from orchestrator.problem.units import to_si
+
+from .fields import SceneError, choice, choices_of, integer, quantity
 
 MESH_LEVELS = ("draft", "coarse", "medium", "fine")
 FIDELITIES = ("3d", "slice", "auto")

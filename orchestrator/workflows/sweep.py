@@ -89,10 +89,11 @@ import socket
 import time
 import tomllib
 import uuid
+from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any
 
 from orchestrator.outputs.layout import SUMMARY_FILE, checkpoint_path
 from orchestrator.problem.scene import Scene, SceneError, scene_from_dict, scene_to_dict, set_key
