@@ -23,7 +23,8 @@ from orchestrator.outputs.summary import cycle_figures
 from orchestrator.problem.scene import load_scene
 from orchestrator.models.solid_cell import SolidCell
 
-pytestmark = pytest.mark.openfoam
+#: The runs below need pimpleFoam; the safeguards are pure Python (no marker).
+openfoam = pytest.mark.openfoam
 
 SETTINGS = ["numerics.mesh=draft", "numerics.steps_per_cycle=24", "numerics.cycles=0.25",
             "numerics.vtu_interval=0"]
@@ -282,6 +283,7 @@ def _finished_with_balances(out, s, balance=0.03):
     return h
 
 
+@openfoam
 def test_closing_cavity_stops_as_closed_before_the_fluid_mesh_sees_the_limit(tmp_path):
     """A/H = -0.02 (1.6 times the reference amplitude): the side walls close first at the
     exit, where the fluid pressure is 0 (measured at y = 0: 2, 8, 17, 29, 43, 59, 76, 89 %
@@ -320,6 +322,7 @@ def test_closing_cavity_stops_as_closed_before_the_fluid_mesh_sees_the_limit(tmp
     assert 0.8 < out["closure_max"] < CLOSURE_LIMIT  # the accepted steps
 
 
+@openfoam
 @pytest.mark.parametrize("steps", [8, 12])
 def test_few_steps_per_cycle_run_through_the_unloading(tmp_path, steps):
     """8 and 12 steps per cycle over one cycle. (12 used to fail in the first unloading
@@ -334,6 +337,7 @@ def test_few_steps_per_cycle_run_through_the_unloading(tmp_path, steps):
     assert abs(fig["energy_balance_error"]) < 0.03
 
 
+@openfoam
 def test_reynolds_number_one(tmp_path):
     """omega = 200 pi rad/s, mu = 0.03 Pa s: Re = rho |A| omega H / mu = 1.0, ten times the
     reference's largest (fluid inertia no longer negligible, the solid still quasi-static).
@@ -347,6 +351,7 @@ def test_reynolds_number_one(tmp_path):
     _finished_with_balances(tmp_path, s)
 
 
+@openfoam
 def test_nearly_incompressible_matrix(tmp_path):
     """Matrix nu = 0.4999 (bulk/shear modulus 5000): a quarter cycle finishes with the
     balances; the matrix elements keep their volume within 0.1 %."""
@@ -356,6 +361,7 @@ def test_nearly_incompressible_matrix(tmp_path):
     assert np.nanmin(h["j_min_matrix"]) > 0.999 and np.nanmax(h["j_max_matrix"]) < 1.001
 
 
+@openfoam
 def test_smallest_omega_mu(tmp_path):
     """omega*mu = 0.1 pi Pa (mu = 0.005 Pa s at omega = 20 pi rad/s, 900 times below the
     reference): a quarter cycle finishes with the balances. (The large end, 1000 pi Pa,
@@ -368,6 +374,7 @@ def test_smallest_omega_mu(tmp_path):
 # --------------------------------------------------------------------------- slow
 
 
+@openfoam
 @pytest.mark.slow
 def test_sigma_over_four_decades_of_omega_mu(tmp_path):
     """1.25 cycles at omega*mu = 0.1 pi, pi, 10 pi, 100 pi Pa: each finishes with the
@@ -387,6 +394,7 @@ def test_sigma_over_four_decades_of_omega_mu(tmp_path):
     assert sigma == sorted(sigma)
 
 
+@openfoam
 @pytest.mark.slow
 @pytest.mark.parametrize("amplitude", [-0.0125, -0.02, -0.03, -0.05])
 def test_at_omega_mu_1000pi_the_exit_closes_in_the_loading_half(tmp_path, amplitude):
@@ -404,6 +412,7 @@ def test_at_omega_mu_1000pi_the_exit_closes_in_the_loading_half(tmp_path, amplit
     assert out["closed_at"]["omega_t"] < math.pi
 
 
+@openfoam
 @pytest.mark.slow
 def test_many_steps_per_cycle(tmp_path):
     """144 steps per cycle over 1.25 cycles: finished, balances, loop-area energy balance

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 
@@ -191,7 +190,6 @@ def test_write_case_refuses_missing_roles_and_existing_dirs(tmp_path, mesh):
 
 
 @pytest.mark.openfoam
-@pytest.mark.skipif(shutil.which("checkMesh") is None, reason="OpenFOAM not on PATH")
 @pytest.mark.parametrize("fmt", ["ascii", "binary"])
 def test_checkmesh_accepts_our_polymesh(tmp_path, mesh, fmt):
     case = write_case(tmp_path / "c", mesh, CaseConfig(FLUID, write_format=fmt))

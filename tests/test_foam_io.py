@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 
 import numpy as np
@@ -23,7 +22,6 @@ from foam_case.foamfile import (
 )
 from foam_case.mesh import PolyMesh, box_mesh, patch_point_order, read_polymesh, write_polymesh
 
-needs_openfoam = pytest.mark.skipif(shutil.which("blockMesh") is None, reason="OpenFOAM not on PATH")
 FORMATS = ["ascii", "binary"]
 
 
@@ -143,7 +141,6 @@ def _block_mesh(case, fmt):
     return read_polymesh(case / layout.POLYMESH_DIR)
 
 
-@needs_openfoam
 @pytest.mark.openfoam
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_reads_polymesh_written_by_blockmesh(tmp_path, fmt):
@@ -163,7 +160,6 @@ def test_reads_polymesh_written_by_blockmesh(tmp_path, fmt):
     np.testing.assert_allclose(np.sort(mesh.points, axis=0), np.sort(ours.points, axis=0))
 
 
-@needs_openfoam
 @pytest.mark.openfoam
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_reads_fields_written_by_pimplefoam(tmp_path, fmt):
