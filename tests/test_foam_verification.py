@@ -7,7 +7,6 @@ half length L = 10 mm (z); fluid rho = 970 kg/m^3, mu = 1 Pa s (Stokes-like: Re 
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 
 import numpy as np
@@ -22,10 +21,7 @@ from foam_case.mesh import HexMesh, box_mesh
 from foam_case.runner import FoamRunner
 from foam_case.units import FluidProperties
 
-pytestmark = [
-    pytest.mark.openfoam,
-    pytest.mark.skipif(shutil.which(layout.SOLVER) is None, reason="pimpleFoam not on PATH"),
-]
+pytestmark = pytest.mark.openfoam  # skipped without OpenFOAM: tests/conftest.py
 
 A, B, L = 5e-5, 7.5e-4, 1e-2
 FLUID = FluidProperties(rho=970.0, mu=1.0)
@@ -124,20 +120,49 @@ def test_n_one_step_runs_equal_one_n_step_run(tmp_path, ddt):
         assert np.max(np.abs(got - want)) <= 1e-6 * np.max(np.abs(want)), name
 
 
-def test_uniform_pressure_gives_p_n_into_the_solid_in_pascal(tmp_path):
-    """Fluid at rest under a uniform 1234 Pa (the exit pressure; the wall does not move).
+def _openfoam_wall_force(case_dir, time_name, rho):
+    """Force and moment about the origin on the wall patch, as OpenFOAM's own ``forces``
+    function object computes them (its patch normals, boundary p and viscous stress)."""
+    func = f"forcesIncompressible(patches=(wall), rhoInf={rho!r}, CofR=(0 0 0))"
+    env = {**os.environ, **layout.FOAM_ENV}
+    subprocess.run([layout.SOLVER, "-case", str(case_dir), "-postProcess", "-time", time_name,
+                    "-func", func], check=True, capture_output=True, env=env)
+    (force_dat,) = (case_dir / "postProcessing").glob("forces*/*/force.dat")
+    (moment_dat,) = (case_dir / "postProcessing").glob("forces*/*/moment.dat")
 
-    Reference: traction on the solid = p n, n the unit normal out of the fluid, i.e. +x on
-    the side wall and +y on the top wall, in Pa; resultant p times the projected areas.
-    Tolerance: 1e-6 relative.
+    def totals(path):
+        row = [x for x in path.read_text().splitlines() if x and not x.startswith("#")][-1]
+        return np.array(row.split("(")[1].split(")")[0].split(), dtype=float)  # (total_x y z)
+
+    return totals(force_dat), totals(moment_dat)
+
+
+def test_wall_traction_is_rho_p_n_minus_tau_w_as_openfoam_integrates_it(tmp_path):
+    """Traction on the solid, t = rho (p n - tau_w) with n out of the fluid, against
+    OpenFOAM's independent ``forces`` function object on the same time step.
+
+    The side wall bulges inwards (u_x = -0.2 x (1 - (z/L)^2): normals off the axes, the
+    interior by harmonic extension) over an exit pressure of 1234 Pa, so pressure and wall
+    shear (the squeezed fluid drags the wall towards the exit) both load every wall face.
+    Reference: OpenFOAM's pressure + viscous force and moment about the origin on the wall
+    patch (its own face normals, boundary pressure and rho nu_eff dev(2 D)), which the
+    runner's raw-surface reading, normals and kinematic -> Pa conversion must reproduce
+    face by face: the moment weighs each face's force by its position. Both sum the same
+    doubles in another order: measured 7e-16 of |F| and 4e-16 of |M|; tolerance 1e-13
+    (round-off of ~200 face terms), so one face with a wrong sign or area would fail.
+    The axial force is the shear alone (pressure has no z component on these walls) and
+    points to the exit (+z): the wall-shear sign is checked on its own.
     """
-    p = 1234.0
-    mesh = box_mesh(A, B, L, 2, 4, 6)
-    runner = FoamRunner(write_case(tmp_path / "c", mesh, CaseConfig(FLUID, outlet_pressure=p)))
-    res = runner.step(0.0, DT, np.zeros((len(runner.wall_point_ids), 3)))
-    side = np.isclose(res.face_centres[:, 0], A)
-    np.testing.assert_allclose(res.face_traction[side], np.tile([p, 0, 0], (side.sum(), 1)), rtol=1e-6, atol=1e-6 * p)
-    np.testing.assert_allclose(res.face_traction[~side], np.tile([0, p, 0], ((~side).sum(), 1)), rtol=1e-6, atol=1e-6 * p)
-    np.testing.assert_allclose(res.force, [p * B * L, p * A * L, 0.0], rtol=1e-6, atol=1e-6 * p * A * L)
-    np.testing.assert_allclose(res.point_traction, res.point_force / (res.point_force / res.point_traction), rtol=1e-12)
-    assert res.centre_pressure == pytest.approx(p, rel=1e-6)
+    mesh = box_mesh(A, B, L, 4, 6, 8)
+    runner = FoamRunner(write_case(tmp_path / "c", mesh, CaseConfig(FLUID, outlet_pressure=1234.0)))
+    wall = mesh.points[runner.wall_point_ids]
+    d = np.zeros_like(wall)
+    d[:, 0] = -0.2 * wall[:, 0] * (1 - (wall[:, 2] / L) ** 2)
+    res = runner.step(0.0, DT, d)
+    force, moment = _openfoam_wall_force(runner.case_dir, runner.pending_time_name, FLUID.rho)
+    ours = res.face_traction * res.face_areas[:, None]
+    np.testing.assert_allclose(ours.sum(axis=0), force, rtol=0, atol=1e-13 * np.linalg.norm(force))
+    np.testing.assert_allclose(np.cross(res.face_centres, ours).sum(axis=0), moment, rtol=0,
+                               atol=1e-13 * np.linalg.norm(moment))
+    assert not np.allclose(res.face_normals, np.round(res.face_normals))  # bulged: tilted normals
+    assert res.force[2] > 1e-3 * np.linalg.norm(res.force)  # drag towards the exit
