@@ -72,7 +72,8 @@ def test_viscous_body_returns_nothing():
 
 @pytest.mark.parametrize("model", [kelvin_voigt, standard_linear_solid])
 def test_viscoelastic_efficiency_converges_to_exact_at_second_order(model):
-    """Sigma, W_diss and W_in vs quadrature: within 0.5 % at 144 steps per cycle, and the
+    """Sigma, W_diss and W_in vs quadrature: within 1e-3 at 144 steps per cycle (the
+    trapezoidal sums' error there, measured: 3.2e-4, 2.3e-4, 1.6e-4 at most), and the
     observed order of the efficiency error between 144 and 576 steps is 2 +- 0.3."""
     w_diss, w_in = exact_cycle(model)
     sigma_exact = w_diss / w_in
@@ -81,9 +82,9 @@ def test_viscoelastic_efficiency_converges_to_exact_at_second_order(model):
         ce = cycle_energy(*sampled(model, n), T)
         errors.append(abs(ce.efficiency - sigma_exact))
         if n == 144:
-            assert ce.energy_dissipated == pytest.approx(w_diss, rel=5e-3)
-            assert ce.energy_input == pytest.approx(w_in, rel=5e-3)
-            assert ce.efficiency == pytest.approx(sigma_exact, rel=5e-3)
+            assert ce.energy_dissipated == pytest.approx(w_diss, rel=1e-3)
+            assert ce.energy_input == pytest.approx(w_in, rel=1e-3)
+            assert ce.efficiency == pytest.approx(sigma_exact, rel=1e-3)
     order = math.log(errors[0] / errors[1]) / math.log(4)
     assert 1.7 < order < 2.3
     assert 0 < sigma_exact < 1

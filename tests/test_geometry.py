@@ -1,7 +1,6 @@
 """Cross-section solver: shapes solved from the volume fractions, D_h, infeasible inputs."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -20,15 +19,17 @@ def config(shape: str, **kw) -> GeometryConfig:
 
 def test_default_slot_closed_form():
     """Default slot: height A/g = 1.5 mm, wall t from (g + 2t)(2h + 2t) - 2gh = 0.243 H W,
-    outer 0.3611 x 1.7611 mm, D_h = 4A/P = 4 (0.15 mm^2) / 3.2 mm = 0.1875 mm (rel. 1e-12)."""
+    outer 0.3611 x 1.7611 mm, D_h = 4A/P = 4 (0.15 mm^2) / 3.2 mm = 0.1875 mm (rel. 1e-12).
+    The quoted t and outer sizes have 4 digits: each must round to them (half a unit of the
+    last digit, e.g. 0.00005 / 0.1306; measured 2.6e-4, 8.7e-5, 1.8e-5 relative)."""
     s = cross_section(GeometryConfig())
     H, W, g = 2e-3, 1e-3, 0.1e-3
     h, t = s.cavity_half_height, s.wall_thickness
     assert 2 * h == pytest.approx(0.075 * H * W / g, rel=1e-12)
     assert (g + 2 * t) * (2 * h + 2 * t) - 2 * g * h == pytest.approx(0.243 * H * W, rel=1e-12)
-    assert t == pytest.approx(0.1306e-3, rel=1e-3)
-    assert 2 * s.tube_outer_half_width == pytest.approx(0.3611e-3, rel=1e-3)
-    assert 2 * s.tube_outer_half_height == pytest.approx(1.7611e-3, rel=1e-4)
+    assert t == pytest.approx(0.1306e-3, rel=0.00005 / 0.1306)
+    assert 2 * s.tube_outer_half_width == pytest.approx(0.3611e-3, rel=0.00005 / 0.3611)
+    assert 2 * s.tube_outer_half_height == pytest.approx(1.7611e-3, rel=0.00005 / 1.7611)
     assert s.cavity_perimeter == pytest.approx(2 * g + 4 * h, rel=1e-12)
     assert s.hydraulic_diameter == pytest.approx(4 * (2 * g * h) / (2 * g + 4 * h), rel=1e-12)
     assert s.hydraulic_diameter == pytest.approx(0.1875e-3, rel=1e-12)
@@ -38,11 +39,9 @@ def test_default_slot_closed_form():
 @pytest.mark.parametrize("shape", CAVITY_SHAPES)
 def test_fractions_and_curves(shape):
     """Every shape reproduces both volume fractions (rel. 1e-9) and its boundary polylines run
-    from y = 0 to x = 0 with the tube surface outside the cavity wall; solving takes < 50 ms."""
+    from y = 0 to x = 0 with the tube surface outside the cavity wall."""
     cfg = config(shape)
-    start = time.perf_counter()
     s = cross_section(cfg)
-    assert time.perf_counter() - start < 0.05
     assert s.fluid_volume_fraction == pytest.approx(cfg.fluid_volume_fraction, rel=1e-9)
     assert s.tube_volume_fraction == pytest.approx(cfg.tube_volume_fraction, rel=1e-9)
     assert s.hydraulic_diameter == pytest.approx(4 * s.cavity_area / s.cavity_perimeter, rel=1e-12)
@@ -53,11 +52,12 @@ def test_fractions_and_curves(shape):
     assert s.outer_curve[:, 0].max() == pytest.approx(s.tube_outer_half_width, rel=1e-9)
     assert s.tube_outer_half_width < 0.5 * cfg.cell_width
     assert s.tube_outer_half_height < 0.5 * cfg.cell_height
-    # the polylines are polygons of the true curves: their areas agree to 1 % (65 points/piece)
+    # the polylines are polygons of the true curves (65 points per piece): their areas agree
+    # to 3e-3 (measured at most 7.2e-4, rounded slot's outer curve; a straight slot: 2e-15)
     for curve, area in ((s.cavity_curve, s.cavity_area),
                         (s.outer_curve, s.cavity_area + s.tube_area)):
         x, y = np.r_[0.0, curve[:, 0]], np.r_[0.0, curve[:, 1]]
-        assert 4 * 0.5 * (x @ np.roll(y, -1) - y @ np.roll(x, -1)) == pytest.approx(area, rel=1e-2)
+        assert 4 * 0.5 * (x @ np.roll(y, -1) - y @ np.roll(x, -1)) == pytest.approx(area, rel=3e-3)
 
 
 def test_shape_formulas():

@@ -16,16 +16,18 @@ def groups(omega_pi, omega_mu_pi):
 
 
 def test_reynolds_range_of_the_similarity_study():
-    """Reference: Re spans about 3e-4 .. 3e-1 over omega = 20..200 pi, omega*mu = 20..200 pi Pa."""
-    assert groups(20, 200).reynolds == pytest.approx(3.0e-4, rel=0.05)
-    assert groups(200, 20).reynolds == pytest.approx(3.0e-1, rel=0.05)
+    """Reference: Re spans about 3e-4 .. 3e-1 over omega = 20..200 pi, omega*mu = 20..200 pi Pa.
+    Tolerance: the figures round to 3.0 (half a unit of the last digit, 1.7 %; measured 1.6 %)."""
+    assert groups(20, 200).reynolds == pytest.approx(3.0e-4, rel=0.05 / 3.0)
+    assert groups(200, 20).reynolds == pytest.approx(3.0e-1, rel=0.05 / 3.0)
 
 
 def test_solid_inertia_bounds_of_the_similarity_study():
-    """Reference: rho H W omega^2 / E <= 3e-5 (matrix), <= 4e-7 (tube) at omega = 200 pi."""
+    """Reference: rho H W omega^2 / E <= 3e-5 (matrix), <= 4e-7 (tube) at omega = 200 pi:
+    2.9e-5 and 4.3e-7 to two digits (half a unit of the last; measured 0.14 %, 0.99 %)."""
     g = groups(200, 100)
-    assert g.inertia_matrix == pytest.approx(2.9e-5, rel=0.02)
-    assert g.inertia_tube == pytest.approx(4.3e-7, rel=0.02)
+    assert g.inertia_matrix == pytest.approx(2.9e-5, rel=0.05 / 2.9)
+    assert g.inertia_tube == pytest.approx(4.3e-7, rel=0.05 / 4.3)
     assert g.solid_quasi_static and g.fluid_stokes
     assert "only through omega*mu" in g.regime()
 
