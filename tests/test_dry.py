@@ -29,19 +29,21 @@ def test_writes_history_scene_and_vtu_series(dry_run):
 
 
 def test_an_elastic_cell_dissipates_nothing(dry_run):
-    """Quasi-static hyperelastic cycle: the loop retraces itself, so Sigma ~ 0 (Newton
-    tolerance, < 1e-6) and the stress returns to zero with the strain."""
+    """Quasi-static hyperelastic cycle: the loop retraces itself, so Sigma ~ 0 (Newton's
+    stopping error: < 5e-9, measured 5.4e-10) and the stress returns to zero with the strain
+    (to round-off, 1e-12 of its peak; measured 5e-15)."""
     h = History(dry_run / "history.csv", ["t", "strain", "stress_avg"], resume=True).arrays()
     scene = load_scene(dry_run / "scene.toml")
     ce = cycle_energy(h["t"], h["strain"], h["stress_avg"], scene.period)
     assert ce.energy_input > 0
-    assert abs(ce.efficiency) < 1e-6
-    assert abs(h["stress_avg"][-1]) < 1e-6 * np.abs(h["stress_avg"]).max()
+    assert abs(ce.efficiency) < 5e-9
+    assert abs(h["stress_avg"][-1]) < 1e-12 * np.abs(h["stress_avg"]).max()
 
 
 def test_compression_squeezes_the_cavity(dry_run):
     """Stress is compressive (< 0) while compressed; cavity volume falls monotonically with
-    |strain| over the loading half; the matrix stays nearly incompressible (|J - 1| < 2e-2)."""
+    |strain| over the loading half; the matrix stays nearly incompressible (|J - 1| < 5e-3;
+    measured 2e-3)."""
     h = History(dry_run / "history.csv",
                 ["strain", "stress_avg", "cavity_volume", "j_min_matrix", "j_max_matrix",
                  "closure_mid"], resume=True).arrays()
@@ -49,7 +51,7 @@ def test_compression_squeezes_the_cavity(dry_run):
     loading = slice(0, 5)
     assert np.all(np.diff(h["cavity_volume"][loading]) < 0)
     assert np.all(np.diff(h["closure_mid"][loading]) > 0)
-    assert h["j_min_matrix"].min() > 0.98 and h["j_max_matrix"].max() < 1.02
+    assert h["j_min_matrix"].min() > 0.995 and h["j_max_matrix"].max() < 1.005
 
 
 def test_invalid_scene_exits_2_before_any_work(capsys):

@@ -15,13 +15,15 @@ from solid.verification import vibrating_bar
 def test_vibrating_bar_period(scheme):
     """Fixed-free bar (40 SVK hexes, nu = 0, consistent mass) released from its first mode shape,
     100 steps per period, modified Newton: period from the tip's zero crossings vs
-    T = 4 L / sqrt(E / rho), within 1 %; the amplitude over the last quarter period stays within 2 %
-    of the initial one (weak numerical damping)."""
+    T = 4 L / sqrt(E / rho), within 1e-3 (the trapezoidal rule lengthens the period by
+    (omega dt)^2 / 12 = 3.3e-4 at 100 steps; measured 2.7e-4 and 2.9e-4); the amplitude over the
+    last quarter period stays within 1e-5 of the initial one (weak numerical damping; measured
+    1.4e-6 and 2.6e-6)."""
     r = vibrating_bar(scheme=scheme, steps_per_period=100, options=NewtonOptions(modified=True))
-    assert abs(r["T"] / r["T_ref"] - 1) < 0.01
+    assert abs(r["T"] / r["T_ref"] - 1) < 1e-3
     assert all(i.converged for i in r["infos"])
     u = r["u_tip"]
-    assert abs(np.abs(u[-26:]).max() / abs(u[0]) - 1) < 0.02
+    assert abs(np.abs(u[-26:]).max() / abs(u[0]) - 1) < 1e-5
 
 
 def test_state_save_load_and_restart(tmp_path):
@@ -45,9 +47,9 @@ def test_state_save_load_and_restart(tmp_path):
 def test_slow_dynamic_loading_matches_static():
     """NH cube (1 mm, nu = 0.45, rho = 1100: fundamental period ~ 1.4e-5 s) on rollers, compressed 3 %
     by a prescribed top displacement ramped over 20 steps of 1 ms (>> period), generalized-alpha
-    rho_inf = 0.5: the final state equals the static solution within 1e-4 (relative; the inertial lag
-    is ~ (period / ramp time)^2 ~ 1e-6) and the top reaction including inertia matches the static
-    reaction within 1e-4."""
+    rho_inf = 0.5: the final state equals the static solution within 2e-5 (relative; the inertial lag
+    is ~ (period / ramp time)^2 ~ 1e-6, measured 5.5e-6) and the top reaction including inertia
+    matches the static reaction within 1e-4 (measured 3.4e-5)."""
     from solid import DynamicSolver, NeoHookean, SolidModel, StaticSolver, reaction_force
     from solid.simple_meshes import box_mesh
     from solid.verification import face_dofs
@@ -64,7 +66,7 @@ def test_slow_dynamic_loading_matches_static():
         state, info = dyn.step(state, 1e-3, np.where(top, -0.03 * L * k / n, 0.0))
         assert info.converged
     static, _ = StaticSolver(model, fixed).solve(SolidState.zeros(model.n_nodes), np.where(top, -0.03 * L, 0.0))
-    assert np.abs(state.u - static.u).max() <= 1e-4 * np.abs(static.u).max()
+    assert np.abs(state.u - static.u).max() <= 2e-5 * np.abs(static.u).max()
     r_dyn = reaction_force(model, state, face_dofs(P, 1, L), mass=dyn.mass)
     r_sta = reaction_force(model, static, face_dofs(P, 1, L))
     assert abs(r_dyn / r_sta - 1) < 1e-4

@@ -23,7 +23,8 @@ def _cube(nu=0.45, n=3):
 
 def test_load_stiffness_matches_finite_differences():
     """Assembled follower load stiffness -df/dx (nodal pressure field, perturbed facets) vs central
-    differences of the assembled force, every dof of the loaded facets: 1e-7 of max |K|."""
+    differences of the assembled force, every dof of the loaded facets: 1e-9 of max |K| (the
+    differences' round-off at eps = 1e-9; measured 1.4e-10)."""
     model, fixed, fs = _cube()
     rng = np.random.default_rng(0)
     x = model.points + 1e-4 * rng.standard_normal(model.points.shape)
@@ -40,27 +41,28 @@ def test_load_stiffness_matches_finite_differences():
         xm[d] -= eps
         fd = -(loads.external_force(model.ndof, xp.reshape(-1, 3), False)[0]
                - loads.external_force(model.ndof, xm.reshape(-1, 3), False)[0]) / (2 * eps)
-        assert np.abs(fd - K[:, d]).max() <= 1e-7 * np.abs(K).max()
+        assert np.abs(fd - K[:, d]).max() <= 1e-9 * np.abs(K).max()
 
 
 def test_follower_equals_dead_load_in_small_strain_limit():
     """Cube on rollers, top pressure p = 1e-6 G: follower and dead traction (0, -p, 0) displacements
-    agree within 1e-4 (relative; they differ by O(strain) = 1e-6)."""
+    agree within 3e-6 (relative; they differ by O(strain) = 1e-6; measured 3.1e-7)."""
     model, fixed, fs = _cube()
     p = 1e-6 * G
     solver = StaticSolver(model, fixed)
     s0 = SolidState.zeros(model.n_nodes)
     uf = solver.solve(s0, None, Loads(pressures=(FollowerPressure(fs, np.full(fs.n_facets, p)),)))[0].u
     ud = solver.solve(s0, None, Loads(tractions=(DeadTraction(fs, np.tile([0, -p, 0], (fs.n_facets, 1))),)))[0].u
-    assert np.abs(uf - ud).max() <= 1e-4 * np.abs(ud).max()
+    assert np.abs(uf - ud).max() <= 3e-6 * np.abs(ud).max()
 
 
 @pytest.mark.skipif(not pardiso_available(), reason="unsymmetric PARDISO path")
 def test_follower_quadratic_convergence_with_full_load_stiffness():
     """Cube on rollers, top follower pressure 0.5 G (~17 % strain): with the full (unsymmetric) load
     stiffness Newton converges quadratically: once the relative residual e_k < 1e-2,
-    e_{k+1} <= 10 e_k^2, and it needs <= 7 iterations; symmetrised or no load stiffness converge
-    linearly (more iterations) to the same solution (1e-8)."""
+    e_{k+1} <= e_k^2 (measured: e_{k+1} = 0.3 e_k^2), and it needs <= 7 iterations (measured 5);
+    symmetrised or no load stiffness converge linearly (more iterations) to the same solution
+    (3e-11 relative, at Newton's rtol 1e-12; measured 3.2e-12)."""
     model, fixed, fs = _cube()
     loads = Loads(pressures=(FollowerPressure(fs, np.full(fs.n_facets, 0.5 * G)),))
     s0 = SolidState.zeros(model.n_nodes)
@@ -74,26 +76,27 @@ def test_follower_quadratic_convergence_with_full_load_stiffness():
     assert results["full"][1].iterations[0] <= 7
     for k in range(len(e) - 1):
         if e[k] < 1e-2 and e[k + 1] > 1e-13:
-            assert e[k + 1] <= 10 * e[k] ** 2, e
+            assert e[k + 1] <= e[k] ** 2, e
     for mode in ("symmetric", "none"):
         assert results[mode][1].iterations[0] > results["full"][1].iterations[0]
-        assert np.abs(results[mode][0] - results["full"][0]).max() <= 1e-8 * np.abs(results["full"][0]).max()
+        assert np.abs(results[mode][0] - results["full"][0]).max() <= 3e-11 * np.abs(results["full"][0]).max()
 
 
 def test_modified_newton_same_solution_fewer_factorizations():
-    """Lame cylinder (nu = 0.4995, Q1/P0): modified Newton gives the full-Newton u_r within 1e-8
-    (relative) with fewer factorizations than iterations, and reuses the factor on a repeated
+    """Lame cylinder (nu = 0.4995, Q1/P0): modified Newton gives the full-Newton u_r within 5e-11
+    (relative, at rtol 1e-10; measured 5.9e-12) with fewer factorizations than iterations, and reuses the factor on a repeated
     solve (0 factorizations)."""
     full = lame_cylinder(NeoHookean(G, 0.4995), 8, options=NewtonOptions(rtol=1e-10))
     mod = lame_cylinder(NeoHookean(G, 0.4995), 8, options=NewtonOptions(rtol=1e-10, modified=True))
     assert mod.info.converged
-    assert np.abs(mod.state.u - full.state.u).max() <= 1e-8 * np.abs(full.state.u).max()
+    assert np.abs(mod.state.u - full.state.u).max() <= 5e-11 * np.abs(full.state.u).max()
     assert mod.info.n_factorizations < mod.info.total_iterations
 
 
 def test_modified_newton_reuses_factor_across_solves():
     """Confined compression (NH, 1 %) solved twice in a row with modified Newton: the second solve
-    (same tangent tag) performs no factorization and converges to the closed form within 0.1 %."""
+    (same tangent tag) performs no factorization and converges to the closed form to round-off
+    (1e-12: the deformation is homogeneous, which Q1 reproduces; measured 2.2e-16)."""
     from solid.verification import confined_compression_reference
     mat = NeoHookean(G, 0.45)
     P, H = box_mesh(L, L, L, 2, 2, 2)
@@ -106,13 +109,13 @@ def test_modified_newton_reuses_factor_across_solves():
     assert i1.converged and i2.converged and i2.n_factorizations == 0
     from solid import reaction_force
     Pyy = reaction_force(model, s, face_dofs(P, 1, L)) / L**2
-    assert abs(Pyy / confined_compression_reference(mat, 0.99)[0] - 1) < 1e-3
+    assert abs(Pyy / confined_compression_reference(mat, 0.99)[0] - 1) < 1e-12
 
 
 def test_automatic_increments_cut_and_failure_report():
     """Plane-strain block bonded top and bottom, compressed 50 % in one step with at most 5 Newton
     iterations per increment: the solver cuts the increment and reaches the solution obtained with 10
-    initial increments (1e-8 relative); an impossible 150 % confined compression returns
+    initial increments (2e-9 relative; measured 2.4e-10); an impossible 150 % confined compression returns
     converged = False with load_factor < 1 and a message, without raising."""
     n = 4
     P, H = box_mesh(L, L, L / n, n, n, 1)
@@ -124,6 +127,6 @@ def test_automatic_increments_cut_and_failure_report():
     ref, iref = StaticSolver(model, fixed, NewtonOptions(increments=10)).solve(s0, vals)
     got, info = StaticSolver(model, fixed, NewtonOptions(max_iterations=5)).solve(s0, vals)
     assert iref.converged and info.converged and info.cuts > 0
-    assert np.abs(got.u - ref.u).max() <= 1e-8 * np.abs(ref.u).max()
+    assert np.abs(got.u - ref.u).max() <= 2e-9 * np.abs(ref.u).max()
     bad = confined_compression(NeoHookean(G, 0.45), strain=1.5, n=2, options=NewtonOptions(max_cuts=3))
     assert not bad["info"].converged and bad["info"].load_factor < 1 and bad["info"].message

@@ -75,11 +75,12 @@ def test_no_locking_bonded_block():
 
 
 def test_scipy_fallback_matches_pardiso():
-    """The scipy (SuperLU) backend gives the same Lame solution as the default backend (1e-10)."""
+    """The scipy (SuperLU) backend gives the same Lame solution as the default backend (1e-11;
+    measured 1.1e-12)."""
     from solid import NewtonOptions
     a = lame_cylinder(NeoHookean(G, 0.4995), 4)
     b = lame_cylinder(NeoHookean(G, 0.4995), 4, options=NewtonOptions(linear_solver="scipy"))
-    assert np.abs(a.state.u - b.state.u).max() <= 1e-10 * np.abs(a.state.u).max()
+    assert np.abs(a.state.u - b.state.u).max() <= 1e-11 * np.abs(a.state.u).max()
 
 
 @pytest.mark.slow

@@ -53,7 +53,7 @@ def test_stress_is_energy_derivative(material):
             Fm = np.linalg.cholesky(C - dC).T[None]
             dW = (full_stress_tangent(material, Fp)[0] - full_stress_tangent(material, Fm)[0])[0] / (2 * h)
             expect = S[0, I, J]
-            assert abs(dW - expect) <= 1e-6 * np.abs(S).max()
+            assert abs(dW - expect) <= 1e-8 * np.abs(S).max()  # measured 1.3e-9
 
 
 @pytest.mark.parametrize("material", [MATRIX, TUBE], ids=["neohooke_q1p0", "svk_q1"])
@@ -76,25 +76,27 @@ def test_kernel_tangent_matches_finite_differences(material):
          - model.kernel(u - eps * np.eye(model.ndof)[d], False).f_int) / (2 * eps)
         for d in range(model.ndof)
     ])
-    assert np.abs(K - Kfd).max() <= 1e-6 * np.abs(K).max()
+    assert np.abs(K - Kfd).max() <= 1e-9 * np.abs(K).max()  # measured 9.3e-11
     assert np.abs(K - K.T).max() <= 1e-12 * np.abs(K).max()
 
 
 @pytest.mark.parametrize("material", [MATRIX, TUBE], ids=["neohooke", "svk"])
 def test_confined_compression(material):
     """Uniaxial strain, 3 % compression: P_yy and P_xx from the face reactions vs the closed form,
-    tolerance 0.1 % (Neo-Hookean: S = G(I - C^-1) + lambda ln J C^-1; SVK: S = lambda trE I + 2 mu E)."""
+    (Neo-Hookean: S = G(I - C^-1) + lambda ln J C^-1; SVK: S = lambda trE I + 2 mu E). The strain is
+    homogeneous, which Q1 reproduces exactly: tolerance 1e-12 (round-off; measured 4e-15)."""
     r = confined_compression(material, strain=0.03, n=2)
     assert r["info"].converged
-    assert abs(r["Pyy"] / r["Pyy_ref"] - 1) < 1e-3
-    assert abs(r["Pxx"] / r["Pxx_ref"] - 1) < 1e-3
+    assert abs(r["Pyy"] / r["Pyy_ref"] - 1) < 1e-12
+    assert abs(r["Pxx"] / r["Pxx_ref"] - 1) < 1e-12
 
 
 def test_confined_compression_two_layers_distorted():
     """Two layers in series (SVK y < L/2, NH y > L/2, interface on a mesh plane), all faces on rollers,
     3 % overall compression, interior nodes distorted (interface nodes only in-plane). Reference: the
-    piecewise-homogeneous solution with equal P_yy, stretches from brentq. P_yy and each layer's J
-    within 0.1 %."""
+    piecewise-homogeneous solution with equal P_yy, stretches from brentq, which the distorted Q1 mesh
+    reproduces: P_yy within 1e-9 and each layer's J within 3e-11 (Newton's stopping point; measured
+    2.6e-10 and 3.6e-12)."""
     from scipy.optimize import brentq
 
     rng = np.random.default_rng(4)
@@ -119,7 +121,7 @@ def test_confined_compression_two_layers_distorted():
     l1 = brentq(mismatch, 0.9, 1.0, xtol=1e-15)
     Pyy_ref = confined_compression_reference(TUBE, l1)[0]
     Pyy = reaction_force(model, state, top) / size**2
-    assert abs(Pyy / Pyy_ref - 1) < 1e-3
+    assert abs(Pyy / Pyy_ref - 1) < 1e-9
     jr = model.jacobian_range(state.u)
     for r, lam in ((0, l1), (1, 1.94 - l1)):
-        assert abs(jr[r]["min_J"] / lam - 1) < 1e-3 and abs(jr[r]["max_J"] / lam - 1) < 1e-3
+        assert abs(jr[r]["min_J"] / lam - 1) < 3e-11 and abs(jr[r]["max_J"] / lam - 1) < 3e-11

@@ -24,7 +24,8 @@ def _distorted_box(n=3, size=1e-3, seed=0, amp=0.25):
 @pytest.mark.parametrize("material", [TUBE, MATRIX], ids=["svk_q1", "nh_q1p0"])
 def test_patch_linear_field(material, scale):
     """Distorted 3x3x3 mesh: boundary nodes prescribed u = A X (|A| ~ scale); the interior nodes
-    reproduce the linear field (homogeneous F, one material) to round-off: 1e-9 of max|u|."""
+    reproduce the linear field (homogeneous F, one material) to round-off: 1e-12 of max|u|
+    (measured 1.6e-14)."""
     P, H = _distorted_box()
     model = SolidModel(P, H, np.zeros(len(H), int), [material])
     A = scale * np.array([[1.0, 0.3, -0.2], [0.1, -0.8, 0.4], [-0.3, 0.2, 0.5]])
@@ -33,7 +34,7 @@ def test_patch_linear_field(material, scale):
     fixed = node_dofs(bnd)
     state, info = StaticSolver(model, fixed).solve(SolidState.zeros(model.n_nodes), exact.ravel()[fixed])
     assert info.converged
-    assert np.abs(state.u - exact).max() <= 1e-9 * np.abs(exact).max()
+    assert np.abs(state.u - exact).max() <= 1e-12 * np.abs(exact).max()
 
 
 def _clamped_block_with_top_load(load_kind, magnitude):
@@ -67,7 +68,7 @@ def test_reactions_balance_applied_tractions(kind):
         applied = -1e6 * fs.area_vectors(model.points + state.u).sum(axis=(0, 1))
     assert np.allclose(Rsum, -applied, rtol=1e-8, atol=1e-8 * np.abs(applied).max())
     free = np.setdiff1d(np.arange(model.ndof), fixed)
-    assert np.abs(R[free]).max() <= 1e-7 * np.abs(applied).max()
+    assert np.abs(R[free]).max() <= 1e-9 * np.abs(applied).max()  # measured 2.3e-10
 
 
 def test_enclosed_volume_closed_box_affine():
