@@ -90,6 +90,13 @@ def test_closure_is_the_largest_gap_fraction_closed_anywhere_on_the_side_wall(dr
     assert math.isinf(draft_cell.side_wall_closure(u).value)  # non-finite: never admissible
 
 
+def _assert_within_the_tolerance(x, x_star, tolerance):
+    """The stopping test's own bound for a linear fixed point x = A x + b with A symmetric and
+    its eigenvalues lam <= 0: the step returns x~ = H(x), and x~ - x* = A (I - A)^-1 (x~ - x)
+    with |lam / (1 - lam)| < 1, so |x~ - x*| < |r| <= tolerance |x~|."""
+    assert np.linalg.norm(x - x_star) <= tolerance * np.linalg.norm(x)
+
+
 def _limited(limit=1.0):
     seen = []
 
@@ -110,7 +117,7 @@ def test_an_overshooting_estimate_is_held_back_before_the_operator_sees_it():
 
     opts = CouplingOptions(method="iqn-ils", tolerance=1e-10, relaxation=1.0, reuse_steps=0)
     res = solve_step(H, np.zeros(3), make_accelerator(opts), opts, admissible)
-    np.testing.assert_allclose(res.x, 0.8, rtol=1e-9)
+    _assert_within_the_tolerance(res.x, np.full(3, 0.8), opts.tolerance)  # measured 2.8e-16
     assert max(float(np.max(x)) for x in seen) < 1.0
 
 
@@ -157,7 +164,7 @@ def test_stale_reused_columns_are_dropped_when_they_make_the_residual_grow():
         for k, b in enumerate(rhs):
             a = a1 if k < 3 else a2
             res = solve_step(lambda x: a @ x + b, np.zeros(12), acc, opts)
-            np.testing.assert_allclose(res.x, np.linalg.solve(np.eye(12) - a, b), rtol=1e-6)
+            _assert_within_the_tolerance(res.x, np.linalg.solve(np.eye(12) - a, b), opts.tolerance)
             out.append(res.iterations)
         return out
 
@@ -193,7 +200,7 @@ def test_an_inadmissible_estimate_from_reused_columns_is_remade_without_them():
 
     res = solve_step(H, np.zeros(12), acc, opts,
                      lambda x: None if np.abs(x).max() < limit else "outside")
-    np.testing.assert_allclose(res.x, x_star, rtol=1e-6)
+    _assert_within_the_tolerance(res.x, x_star, opts.tolerance)
     assert res.iterations <= 16 and max(seen) < limit
     assert len(acc.past) == 1  # the old steps' columns are gone, this step's are kept
 
@@ -227,7 +234,7 @@ def test_harmonic_mesh_motion_shrinks_a_closing_gap_evenly(draft_runner):
     u = runner._extension(field(pts[runner.wall_point_ids]))
     assert np.abs(u - field(pts)).max() < 1e-9 * np.abs(field(pts)).max()
     ratio = corner_jacobians(pts + u, m.fluid.cells) / corner_jacobians(pts, m.fluid.cells)
-    np.testing.assert_allclose(ratio, (1 - c) * (1 - e), rtol=1e-6)
+    np.testing.assert_allclose(ratio, (1 - c) * (1 - e), rtol=1e-11)  # a linear solve: measured 1.6e-13
 
 
 def test_a_wall_that_would_invert_the_mesh_is_refused_before_openfoam_runs(draft_runner):
@@ -259,7 +266,7 @@ def test_a_folded_cell_corner_is_an_inverted_cell(draft_runner):
     cell = m.fluid.cells[5]
     pts[cell[0]] += 1.3 * (pts[cell[[1, 3, 4]]].mean(axis=0) - pts[cell[0]])
     ratio = cell_volumes(pts, m.fluid.cells[[5]])[0] / cell_volumes(m.fluid.points, m.fluid.cells[[5]])[0]
-    assert ratio == pytest.approx(0.675, rel=1e-6)
+    assert ratio == pytest.approx(0.675, rel=1e-12)  # exact geometry: measured 5e-16
     assert 5 in inverted_corners(pts, m.fluid.cells)
 
 
