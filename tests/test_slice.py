@@ -62,7 +62,8 @@ def test_deformed_conductance_follows_the_wall(section):
 def test_section_equals_the_3d_dry_cell(section, tmp_path):
     """Prismatic cell, u_z = 0 at both ends, no fluid: the 3D solution is plane strain, so the
     3D dry cell's top force and cavity volume are the section's per-length values x L_T
-    (same elements): within 1e-6 at the first loading steps."""
+    (same elements): within 1e-8 at the first loading steps (both are Newton solutions;
+    measured 3.1e-9 at most)."""
     s = scene("numerics.mesh=coarse", "numerics.steps_per_cycle=12", "numerics.cycles=0.25",
               "numerics.vtu_interval=0")
     run_dry_cell(s, tmp_path, progress=False)
@@ -72,13 +73,14 @@ def test_section_equals_the_3d_dry_cell(section, tmp_path):
     for v, stress, volume in zip(h["top_displacement"][1:], h["stress_avg"][1:], h["cavity_volume"][1:]):
         sec = section.solve(state, v, 0.0)
         state = sec.state
-        assert sec.values["force"] * L / area_top == pytest.approx(stress, rel=1e-6)
-        assert sec.values["area"] * L == pytest.approx(volume, rel=1e-6)
+        assert sec.values["force"] * L / area_top == pytest.approx(stress, rel=1e-8)
+        assert sec.values["area"] * L == pytest.approx(volume, rel=1e-8)
 
 
 def test_pressure_opens_the_cavity_and_pushes_the_top(section):
     """A cavity pressure increases the cavity area and the (compressive) top force; the
-    linear responses are symmetric in +-p to 1 % at |p| = 0.1 G."""
+    responses are symmetric in +-p to 1e-5 at |p| = 0.1 G (measured 2.6e-6: the cavity's area
+    change is nearly linear in p at this load)."""
     rest = section.solve(section.initial_state(), 0.0, 0.0)
     p = 0.1 * scene().matrix.G
     up = section.solve(rest.state, 0.0, p, 0.0).values
@@ -86,7 +88,7 @@ def test_pressure_opens_the_cavity_and_pushes_the_top(section):
     a0 = rest.values["area"]
     assert up["area"] > a0 > down["area"]
     assert up["force"] < 0 < down["force"]
-    assert (up["area"] - a0) == pytest.approx(a0 - down["area"], rel=0.01)
+    assert (up["area"] - a0) == pytest.approx(a0 - down["area"], rel=1e-5)
 
 
 def _rigid_table(v, q_per_v, k):
@@ -100,8 +102,8 @@ def _rigid_table(v, q_per_v, k):
 
 def test_lubrication_squeeze_flow_is_the_parabola():
     """Rigid duct losing area at q = 2e-7 m^2/s, k = 3e-17 m^4, mu = 4.5 Pa s, L = 10 mm on graded
-    stations: p(z) = mu q (L^2 - z^2) / (2 k) within 1e-9 of p(0) (FV is exact for the
-    parabola), from rest in one backward-Euler step."""
+    stations: p(z) = mu q (L^2 - z^2) / (2 k) to round-off, 1e-12 of p(0) (FV is exact for
+    the parabola; measured 1.9e-15), from rest in one backward-Euler step."""
     L, mu, k, dt = 10e-3, 4.5, 3e-17, 1e-3
     q_per_v = 5e-4  # m^2 of area per m of v
     stations = Stations(np.concatenate([[0.0], np.cumsum(np.geomspace(1.0, 0.25, 20))]) /
@@ -112,7 +114,7 @@ def test_lubrication_squeeze_flow_is_the_parabola():
     p, _, its = flow_step(table, stations, v1, a_old, np.zeros(len(stations.z)), dt, mu,
                           axial=False)
     exact = mu * 2e-7 * (L ** 2 - stations.z ** 2) / (2 * k)
-    assert np.max(np.abs(p - exact)) < 1e-9 * exact[0]
+    assert np.max(np.abs(p - exact)) < 1e-12 * exact[0]
     assert its <= 3
 
 
@@ -136,14 +138,14 @@ def test_slice_run_outputs_like_macfsi_run(draft_run):
 
 
 def test_slice_run_balances_mass_and_energy(draft_run):
-    """Exit flow = cavity volume loss rate (to 1e-9 of its peak, every step); over the
-    steady cycle boundary work = stored energy change + work on the fluid within 1e-4 of the
-    work put in."""
+    """Exit flow = cavity volume loss rate (to round-off, 1e-12 of its peak, every step:
+    measured 9e-15); over the steady cycle boundary work = stored energy change + work on
+    the fluid within 1e-4 of the work put in (measured 1.7e-5)."""
     s, out, result = draft_run
     h = read_history(out / HISTORY_FILE)
     loss = -np.diff(h["cavity_volume"]) / np.diff(h["t"])
     q = h["exit_flow_rate"][1:]
-    assert np.max(np.abs(q - loss)) < 1e-9 * np.abs(q).max()
+    assert np.max(np.abs(q - loss)) < 1e-12 * np.abs(q).max()
     assert abs(result.summary["energy_balance_error"]) < 1e-4
 
 
@@ -196,7 +198,7 @@ def test_dynamic_solid_is_refused_before_any_work(tmp_path):
 def test_axial_strains_balance_the_total_axial_force(section, tmp_path):
     """Generalized plane strain along the tube: the total axial force (solid N - p a) is the
     same at every station, the strains integrate to zero, and a uniform pressure gives
-    eps = 0 (to 1e-12)."""
+    eps = 0 (each to round-off, 1e-12; measured 3e-16, 9e-17, 1.4e-18)."""
     from orchestrator.models.slice import axial_strains, section_values
 
     s = scene()
@@ -207,7 +209,7 @@ def test_axial_strains_balance_the_total_axial_force(section, tmp_path):
     eps = axial_strains(table, L, 0.5 * s.amplitude, p)
     total = (section_values(table, 0.5 * s.amplitude, p, eps, "axial_force")
              - p * section_values(table, 0.5 * s.amplitude, p, eps, "area"))
-    assert np.ptp(total) < 1e-9 * np.abs(total).max()
+    assert np.ptp(total) < 1e-12 * np.abs(total).max()
     assert abs(np.sum(L * eps)) < 1e-12 * np.abs(eps).max() * z[-1]
     assert eps[0] > 0 > eps[-1]  # the pressurised centre stretches, the exit shortens
     uniform = axial_strains(table, L, 0.5 * s.amplitude, np.full_like(z, 2e6))
@@ -220,14 +222,13 @@ def test_axial_strains_balance_the_total_axial_force(section, tmp_path):
 ], ids=["omega_mu_0.1pi", "omega_mu_1pi", "nu_0.4999", "steps_8", "steps_144"])
 def test_slice_extremes_end_in_a_balanced_result(overrides, tmp_path):
     """Small omega*mu, nu = 0.4999, 8 and 144 steps per cycle: each run finishes with
-    0 <= Sigma <= 1 and the energy balance closed within 1e-4 of the input (backward Euler
-    at 8 steps: 1e-3)."""
+    0 <= Sigma <= 1 and the energy balance closed within 1e-4 of the input (measured:
+    5.8e-9, 5.8e-8, 1.7e-5, 5.6e-6, 9.0e-6 in the order of the ids)."""
     s = scene("numerics.mesh=draft", *overrides)
     summary = run_slice(s, tmp_path, progress=False).summary
     assert summary["status"] == "finished"
     assert 0.0 <= summary["efficiency"] <= 1.0
-    limit = 1e-3 if s.numerics.steps_per_cycle < 12 else 1e-4
-    assert abs(summary["energy_balance_error"]) < limit
+    assert abs(summary["energy_balance_error"]) < 1e-4
     assert "warnings" not in summary
 
 
