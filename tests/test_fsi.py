@@ -40,18 +40,20 @@ def reference_run(tmp_path_factory):
 
 def test_mass_balance_exit_flow_equals_cavity_volume_loss(reference_run):
     """Incompressible fluid: exit flow rate at t_n+1 = -(V_n+1 - V_n)/dt (implicit Euler)
-    within 0.5 % of the peak flow rate, every step."""
+    within 5e-5 of the peak flow rate, every step (measured 6.4e-6: what is left is the
+    interface's coupling residual, <= 1e-4 relative; 8x margin)."""
     h = read(reference_run)
     dt = np.diff(h["t"])
     loss = -np.diff(h["cavity_volume"]) / dt
     q = h["exit_flow_rate"][1:]
     assert np.all(q > 0)
-    assert np.max(np.abs(q - loss)) < 5e-3 * q.max()
+    assert np.max(np.abs(q - loss)) < 5e-5 * q.max()
 
 
 def test_energy_balance_boundary_work_is_stored_or_given_to_the_fluid(reference_run):
     """Quasi-static hyperelastic solid: top-boundary work = strain energy + work on the
-    fluid, within 3 % (both sides by the trapezoidal rule)."""
+    fluid (both sides by the trapezoidal rule), within 5e-5 of the work (measured 6.7e-6,
+    with the fluid taking 31 % of it; 7x margin)."""
     h = read(reference_run)
     s = scene()
     g = s.geometry
@@ -59,31 +61,46 @@ def test_energy_balance_boundary_work_is_stored_or_given_to_the_fluid(reference_
     w_top = volume * np.sum(0.5 * (h["stress_avg"][1:] + h["stress_avg"][:-1]) * np.diff(h["strain"]))
     stored = h["strain_energy"][-1]
     assert h["fluid_work"][-1] > 0.1 * w_top
-    assert stored + h["fluid_work"][-1] == pytest.approx(w_top, rel=0.03)
+    assert stored + h["fluid_work"][-1] == pytest.approx(w_top, rel=5e-5)
 
 
-def test_every_step_converged_within_the_tolerance(reference_run):
-    h = read(reference_run)
-    assert np.all(h["coupling_residual"][1:] <= 1e-4)
-    assert np.all(h["coupling_iterations"][1:] >= 1)
+def test_the_coupling_tolerance_bounds_the_error_against_a_tightly_converged_run(reference_run, tmp_path):
+    """The stopping test means what it says: the default run (|r| <= 1e-4 |x|) agrees with
+    the same run converged to 1e-7 (its error then ~1e-3 of the default's) within the
+    coupling tolerance 1e-4 of each peak: stress, centre pressure, cavity volume, fluid
+    work (measured: 3.6e-6, 1.3e-5, 6.5e-8, 3.8e-6). IQN-ILS needs at most 10 iterations
+    per step (measured 5-6; 6-8 at 1e-7)."""
+    CoupledRun(scene("coupling.tolerance=1e-7", "coupling.max_iterations=100"),
+               tmp_path).run(progress=False)
+    _agree(reference_run, tmp_path, 1e-4)
+    its = read(reference_run)["coupling_iterations"][1:]
+    assert np.all((its >= 1) & (its <= 10)), its
 
 
 def test_a_killed_run_resumes_to_the_same_results(reference_run, tmp_path):
-    """kill -9 in the middle, then --resume: every step once, values equal to the
-    uninterrupted run (relative 1e-6 of each column's range)."""
+    """kill -9 in the middle (after step 2 of 6 is written, while the run is still going:
+    checked, the test fails if the run ended or never got there), then --resume: every
+    step once, values equal to the uninterrupted run (1e-6 of each column's peak; measured
+    1.1e-7 at most: the resumed steps converge to the coupling tolerance from another start)."""
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "orchestrator.workflows.cli", "run", "cases/default.toml", "--out", str(out),
            "--quiet"] + [a for kv in SETTINGS for a in ("--set", kv)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        path = out / HISTORY_FILE
-        if path.exists() and len(path.read_text().splitlines()) >= 4:  # header + steps 0..2
+    path, written = out / HISTORY_FILE, 0
+    deadline = time.monotonic() + 600
+    while proc.poll() is None and time.monotonic() < deadline:
+        written = len(path.read_text().splitlines()) - 1 if path.exists() else 0
+        if written >= 3:  # steps 0..2
             break
         time.sleep(0.05)
+    running = proc.poll() is None
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
+    assert running, f"the run ended (exit {proc.returncode}) before it could be killed"
+    assert written >= 3, "step 2 not written within 600 s: the run was never interrupted mid-run"
+    written = len(path.read_text().splitlines()) - 1
+    assert 3 <= written < 7, f"{written} rows at the kill: not in the middle of the 6 steps"
     done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     a, b = read(reference_run), read(out)
@@ -113,8 +130,8 @@ def test_vanishing_viscosity_gives_the_dry_cell(tmp_path):
     """omega*mu -> 0 (omega = 2 pi rad/s, mu = 1e-4 Pa s: omega mu = 2e-4 pi Pa, Re = 0.3).
     The viscous load scales with omega*mu: at 2.2e-6 of the default scene's omega*mu (where
     the fluid carries about half the peak stress) it is ~1e-6 of the peak. So the stress
-    follows the dry cell's within 1e-4 of its peak and Sigma < 1e-4 (the elastic limit,
-    Sigma = 0). Measured: 6.4e-7 and 1.7e-6."""
+    follows the dry cell's within 3e-6 of its peak and Sigma < 1e-5 (the elastic limit,
+    Sigma = 0): a few times that estimate and the measured 6.4e-7 and 1.7e-6."""
     from orchestrator.models.dry import run_dry_cell
     from orchestrator.outputs.summary import cycle_figures
 
@@ -125,8 +142,8 @@ def test_vanishing_viscosity_gives_the_dry_cell(tmp_path):
     run_dry_cell(s, tmp_path / "dry", progress=False)
     wet, dry = read(tmp_path / "wet"), read(tmp_path / "dry")
     peak = np.abs(dry["stress_avg"]).max()
-    assert np.max(np.abs(wet["stress_avg"] - dry["stress_avg"])) < 1e-4 * peak
-    assert abs(cycle_figures(s, wet)["efficiency"]) < 1e-4
+    assert np.max(np.abs(wet["stress_avg"] - dry["stress_avg"])) < 3e-6 * peak
+    assert abs(cycle_figures(s, wet)["efficiency"]) < 1e-5
 
 
 def _agree(out, reference, tol):
@@ -156,13 +173,13 @@ def test_constant_relaxation_agrees_too(reference_run, tmp_path):
 def test_energy_balance_over_the_steady_cycle(tmp_path):
     """1.5 cycles at 24 steps per cycle: the loop area equals the work given to the fluid
     (its viscous dissipation; kinetic energy is negligible at Re ~ 1e-3) plus the change of
-    stored energy within 3 % of the energy input (measured 1.7e-5); 0 < Sigma < 1."""
+    stored energy within 1e-4 of the energy input (measured 1.7e-5; 6x margin); 0 < Sigma < 1."""
     from orchestrator.outputs.summary import cycle_figures
 
     s = scene("numerics.cycles=1.5")
     CoupledRun(s, tmp_path).run(progress=False)
     fig = cycle_figures(s, read(tmp_path))
-    assert abs(fig["energy_balance_error"]) < 0.03
+    assert abs(fig["energy_balance_error"]) < 1e-4
     assert 0.0 < fig["efficiency"] < 1.0
     assert (tmp_path / "hysteresis.png").stat().st_size > 0
 
