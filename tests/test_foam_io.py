@@ -157,7 +157,8 @@ def test_reads_polymesh_written_by_blockmesh(tmp_path, fmt):
     # and it is the same mesh as our conversion of the same box (up to numbering)
     ours = PolyMesh.from_hex(box_mesh(1.0, 2.0, 3.0, 2, 3, 4), {n: "patch" for n in box_mesh(1, 2, 3, 1, 1, 1).patches})
     assert ours.n_internal_faces == mesh.n_internal_faces
-    np.testing.assert_allclose(np.sort(mesh.points, axis=0), np.sort(ours.points, axis=0))
+    # to blockMesh's written digits: measured 2.5e-10 (ascii), 2e-16 (binary)
+    np.testing.assert_allclose(np.sort(mesh.points, axis=0), np.sort(ours.points, axis=0), rtol=1e-9)
 
 
 @pytest.mark.openfoam

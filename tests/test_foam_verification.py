@@ -62,8 +62,9 @@ def test_squeeze_flow_matches_lubrication_theory(tmp_path):
 
     The gap closes by 1 % of the half gap over 3 steps at constant speed w.
     References: lubrication p(0) = R' q L^2 / 2 with R' the exact duct resistance of the
-    current gap and q = w b the area loss rate, within 3 %; exit flow rate = cavity
-    volume loss rate w b L (FV mass conservation), within 0.5 %.
+    current gap and q = w b the area loss rate, within 3 % (measured 1.1 %); exit flow
+    rate = cavity volume loss rate w b L (FV mass conservation, to the pressure solver's
+    tolerance), within 5e-12 (measured 5.8e-13).
     Mesh 8 x 24 x 20.
     """
     mesh = box_mesh(A, B, L, 8, 24, 20)
@@ -75,7 +76,7 @@ def test_squeeze_flow_matches_lubrication_theory(tmp_path):
     w = delta / n_steps / DT
     lubrication = squeeze_centre_pressure(A - delta, B, FLUID.mu, w * B, L)
     assert res.centre_pressure == pytest.approx(lubrication, rel=0.03)
-    assert res.exit_flow_rate == pytest.approx(w * B * L, rel=0.005)
+    assert res.exit_flow_rate == pytest.approx(w * B * L, rel=5e-12)
 
 
 @pytest.mark.parametrize("ddt", ["Euler", "backward"])
