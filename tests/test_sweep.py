@@ -285,9 +285,11 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path):
 
 @openfoam
 def test_a_killed_sweep_reruns_to_completion_with_every_point_once(tmp_path):
-    """kill -9 of the whole sweep while its second point runs: results.csv is a consistent
-    file with the first point; the rerun resumes the second from its checkpoint: both
-    finished, one row each, the resumed history has steps 0..6 exactly once."""
+    """kill -9 of the whole sweep while its second point runs (checked: the sweep is still
+    running and the point's checkpoint is at step 2..5 of 6 at the kill, else the test
+    fails): results.csv is a consistent file with the first point; the rerun resumes the
+    second from its checkpoint (the rows written before the kill are kept as they were,
+    wall times included): both finished, one row each, steps 0..6 exactly once."""
     import json
     import os
     import signal
@@ -305,20 +307,34 @@ def test_a_killed_sweep_reruns_to_completion_with_every_point_once(tmp_path):
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     step_file = out / "points" / "p0001" / "checkpoint" / "step.json"
-    deadline = time.time() + 120
-    while time.time() < deadline:
+
+    def checkpoint_step():
         try:
-            if json.loads(step_file.read_text())["step"] >= 2:
-                break
+            return json.loads(step_file.read_text())["step"]
         except (OSError, ValueError):
-            pass
+            return None
+
+    deadline = time.monotonic() + 600
+    while proc.poll() is None and time.monotonic() < deadline:
+        if (checkpoint_step() or 0) >= 2:
+            break
         time.sleep(0.05)
+    running = proc.poll() is None
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
+    assert running, f"the sweep ended (exit {proc.returncode}) before it could be killed"
+    at_kill = checkpoint_step()
+    assert at_kill is not None and 2 <= at_kill < 6, f"checkpoint at step {at_kill}: not mid-run"
+    history = out / "points" / "p0001" / "history.csv"
+    lines = history.read_text().splitlines()[:at_kill + 2]  # header + steps 0..at_kill
+    kept = {k: np.array([float(r[k]) if r[k] else np.nan for r in csv.DictReader(lines)])
+            for k in lines[0].split(",")}
     assert list(read_results(out)) == ["p0000"]
     assert main(["sweep", str(path), "--out", str(out), "--quiet"]) == 0
     lines = (out / "results.csv").read_text().splitlines()
     assert [line.split(",")[0] for line in lines] == ["id", "p0000", "p0001"]
     assert {r["status"] for r in read_results(out).values()} == {"finished"}
-    h = read_history(out / "points" / "p0001" / "history.csv")
+    h = read_history(history)
     np.testing.assert_array_equal(h["step"], np.arange(7))
+    for key, before in kept.items():  # kept, not recomputed: equal wall times too
+        np.testing.assert_array_equal(h[key][:len(before)], before, err_msg=key)
