@@ -131,11 +131,13 @@ def test_fluid_rejects_nonpositive_viscosity():
 
 
 def test_duct_series_limits():
-    """Wide duct -> plane Poiseuille per unit width; square duct -> 0.4217 x that (tabulated)."""
+    """Wide duct -> plane Poiseuille per unit width with the end correction 1 - 0.630 a/b;
+    square duct -> 0.4217 x that (tabulated). Each to the digits quoted: half a unit of the
+    last (5e-4 a/b = 5e-7; 0.00005 / 0.4217 = 1.2e-4; measured 2.5e-7 and 7.4e-5)."""
     wide = duct_flow_rate(1e-3, 1.0, 1.0, -1.0, quarter=False)
-    assert wide == pytest.approx(4 * 1e-9 * 1.0 / 3 * (1 - 0.630 * 1e-3), rel=1e-4)
+    assert wide == pytest.approx(4 * 1e-9 * 1.0 / 3 * (1 - 0.630 * 1e-3), rel=0.0005 * 1e-3)
     square = 1.0 / duct_resistance(1.0, 1.0, 1.0, quarter=False)
-    assert square == pytest.approx(4.0 / 3.0 * 0.4217, rel=1e-3)
+    assert square == pytest.approx(4.0 / 3.0 * 0.4217, rel=0.00005 / 0.4217)
 
 
 # ---------------------------------------------------------------------------- writer
