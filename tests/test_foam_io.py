@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 
 import numpy as np
@@ -23,7 +22,6 @@ from foam_case.foamfile import (
 )
 from foam_case.mesh import PolyMesh, box_mesh, patch_point_order, read_polymesh, write_polymesh
 
-needs_openfoam = pytest.mark.skipif(shutil.which("blockMesh") is None, reason="OpenFOAM not on PATH")
 FORMATS = ["ascii", "binary"]
 
 
@@ -143,7 +141,6 @@ def _block_mesh(case, fmt):
     return read_polymesh(case / layout.POLYMESH_DIR)
 
 
-@needs_openfoam
 @pytest.mark.openfoam
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_reads_polymesh_written_by_blockmesh(tmp_path, fmt):
@@ -160,10 +157,10 @@ def test_reads_polymesh_written_by_blockmesh(tmp_path, fmt):
     # and it is the same mesh as our conversion of the same box (up to numbering)
     ours = PolyMesh.from_hex(box_mesh(1.0, 2.0, 3.0, 2, 3, 4), {n: "patch" for n in box_mesh(1, 2, 3, 1, 1, 1).patches})
     assert ours.n_internal_faces == mesh.n_internal_faces
-    np.testing.assert_allclose(np.sort(mesh.points, axis=0), np.sort(ours.points, axis=0))
+    # to blockMesh's written digits: measured 2.5e-10 (ascii), 2e-16 (binary)
+    np.testing.assert_allclose(np.sort(mesh.points, axis=0), np.sort(ours.points, axis=0), rtol=1e-9)
 
 
-@needs_openfoam
 @pytest.mark.openfoam
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_reads_fields_written_by_pimplefoam(tmp_path, fmt):
