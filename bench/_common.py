@@ -29,11 +29,12 @@ def fmt(v) -> str:
     return "" if v is None else str(v)
 
 
-def print_table(rows: list[dict], cols: list[str], right: bool = False,
-                cut: dict[str, int] | None = None) -> None:
+def print_table(
+    rows: list[dict], cols: list[str], right: bool = False, cut: dict[str, int] | None = None
+) -> None:
     """Rows as a ``|``-separated table; ``cut`` limits a column's width (characters)."""
     cut = cut or {}
-    cells = [[fmt(r.get(c))[:cut.get(c)] for c in cols] for r in rows]
+    cells = [[fmt(r.get(c))[: cut.get(c)] for c in cols] for r in rows]
     widths = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
     pad = str.rjust if right else str.ljust
     print(" | ".join(pad(c, w) for c, w in zip(cols, widths)))
@@ -42,13 +43,20 @@ def print_table(rows: list[dict], cols: list[str], right: bool = False,
         print(" | ".join(pad(v, w) for v, w in zip(x, widths)))
 
 
-def run_budgeted(cmd: list[str], budget: float, stderr: bool = False,
-                 cwd: Path | None = None) -> tuple[int | None, str, str]:
+def run_budgeted(
+    cmd: list[str], budget: float, stderr: bool = False, cwd: Path | None = None
+) -> tuple[int | None, str, str]:
     """Run ``cmd`` in its own session for at most ``budget`` s: (exit code or None on
     timeout, stdout, stderr if captured). On timeout the whole session (OpenFOAM included)
     is stopped."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True,
-                            stderr=subprocess.PIPE if stderr else None, cwd=cwd)
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        stderr=subprocess.PIPE if stderr else None,
+        cwd=cwd,
+    )
     try:
         out, err = proc.communicate(timeout=budget)
         return proc.returncode, out, err or ""

@@ -57,6 +57,7 @@ def _timed(fn, acc: dict, key: str):
         finally:
             acc[key][0] += 1
             acc[key][1] += time.perf_counter() - t0
+
     return wrapper
 
 
@@ -72,10 +73,10 @@ def measure(level: str, method: str, steps: int | None, relaxation: float, out: 
     if method == "constant":
         overrides += [f"coupling.relaxation={relaxation}", "coupling.max_iterations=50"]
     from orchestrator.problem.scene import load_scene
+
     scene = load_scene(SCENE, overrides)
     if steps is not None:
-        scene = load_scene(SCENE, overrides + [
-            f"numerics.cycles={steps / scene.numerics.steps_per_cycle!r}"])
+        scene = load_scene(SCENE, overrides + [f"numerics.cycles={steps / scene.numerics.steps_per_cycle!r}"])
         assert scene.n_steps == steps, (scene.n_steps, steps)
 
     t0 = time.perf_counter()
@@ -115,23 +116,37 @@ def measure(level: str, method: str, steps: int | None, relaxation: float, out: 
     other = total - fluid - solid
     per = max(timed_steps, 1)
     row = {
-        "study": "steps" if steps is not None else "full", "level": level, "method": method,
+        "study": "steps" if steps is not None else "full",
+        "level": level,
+        "method": method,
         "relaxation": scene.coupling.relaxation,
         "solid_hexes": len(run.solid.mesh.hexes),
         "fluid_cells": len(run.fluid.runner.case.mesh.cells),
-        "interface_nodes": len(run.solid.nodes), "steps_requested": scene.n_steps, "steps_done": done,
+        "interface_nodes": len(run.solid.nodes),
+        "steps_requested": scene.n_steps,
+        "steps_done": done,
         "status": status,
         "iters_mean": float(its.mean()) if its.size else math.nan,
         "iters_max": int(its.max()) if its.size else 0,
-        "step_s": total / per, "fluid_s_step": fluid / per, "solid_s_step": solid / per,
-        "other_s_step": other / per, "other_pct": 100.0 * other / total if total > 0 else math.nan,
+        "step_s": total / per,
+        "fluid_s_step": fluid / per,
+        "solid_s_step": solid / per,
+        "other_s_step": other / per,
+        "other_pct": 100.0 * other / total if total > 0 else math.nan,
         "fluid_s_run": calls["fluid_runs"][1] / max(calls["fluid_runs"][0], 1),
-        "fluid_runs": calls["fluid_runs"][0], "solid_solves": calls["solid_solves"][0],
-        "setup_s": t_setup, "run_wall_s": t_run, "total_s": total,
-        "fluid_s": fluid, "solid_s": solid, "other_s": other,
-        "other_parts_s": {k: v[1] for k, v in calls.items()
-                          if k in ("fluid_accept", "checkpoint", "record", "accelerator")},
-        "stress_avg": float(h["stress_avg"][-1]), "p_center": _f(h["p_center"][-1]),
+        "fluid_runs": calls["fluid_runs"][0],
+        "solid_solves": calls["solid_solves"][0],
+        "setup_s": t_setup,
+        "run_wall_s": t_run,
+        "total_s": total,
+        "fluid_s": fluid,
+        "solid_s": solid,
+        "other_s": other,
+        "other_parts_s": {
+            k: v[1] for k, v in calls.items() if k in ("fluid_accept", "checkpoint", "record", "accelerator")
+        },
+        "stress_avg": float(h["stress_avg"][-1]),
+        "p_center": _f(h["p_center"][-1]),
         "stress_avg_steps": [float(v) for v in h["stress_avg"]],
         "p_center_steps": [_f(v) for v in h["p_center"]],
         "sigma": _f(summary.get("efficiency", math.nan)),
@@ -146,9 +161,15 @@ def partial_row(level: str, method: str, steps: int | None, out: Path, wall: flo
 
     from orchestrator.outputs.history import read_history
 
-    row = {"study": "steps" if steps is not None else "full", "level": level, "method": method,
-           "status": "timeout", "steps_requested": steps, "run_wall_s": wall,
-           "reason": f"stopped by the --budget after {wall:.0f} s"}
+    row = {
+        "study": "steps" if steps is not None else "full",
+        "level": level,
+        "method": method,
+        "status": "timeout",
+        "steps_requested": steps,
+        "run_wall_s": wall,
+        "reason": f"stopped by the --budget after {wall:.0f} s",
+    }
     try:
         h = read_history(out / "history.csv")
     except (OSError, ValueError, KeyError):
@@ -156,20 +177,32 @@ def partial_row(level: str, method: str, steps: int | None, out: Path, wall: flo
     its = np.asarray(h["coupling_iterations"][1:], float)
     wt = np.asarray(h["wall_time_s"][1:], float)
     done = len(its)
-    row |= {"steps_done": done,
-            "iters_mean": float(its.mean()) if done else math.nan,
-            "iters_max": int(its.max()) if done else 0,
-            "step_s": float(wt.mean()) if done else math.nan,
-            "stress_avg": float(h["stress_avg"][-1]), "p_center": _f(h["p_center"][-1]),
-            "stress_avg_steps": [float(v) for v in h["stress_avg"]],
-            "p_center_steps": [_f(v) for v in h["p_center"]]}
+    row |= {
+        "steps_done": done,
+        "iters_mean": float(its.mean()) if done else math.nan,
+        "iters_max": int(its.max()) if done else 0,
+        "step_s": float(wt.mean()) if done else math.nan,
+        "stress_avg": float(h["stress_avg"][-1]),
+        "p_center": _f(h["p_center"][-1]),
+        "stress_avg_steps": [float(v) for v in h["stress_avg"]],
+        "p_center_steps": [_f(v) for v in h["p_center"]],
+    }
     return row
 
 
 def run_child(level: str, method: str, steps: int | None, a) -> dict:
     out = Path(tempfile.mkdtemp(prefix=f"bench-coupling-{level}-{method}-"))
-    cmd = [sys.executable, __file__, "--child", level, method, "--out", str(out),
-           "--relaxation", str(a.relaxation)]
+    cmd = [
+        sys.executable,
+        __file__,
+        "--child",
+        level,
+        method,
+        "--out",
+        str(out),
+        "--relaxation",
+        str(a.relaxation),
+    ]
     if steps is not None:
         cmd += ["--steps", str(steps)]
     t0 = time.perf_counter()
@@ -190,8 +223,14 @@ def run_child(level: str, method: str, steps: int | None, a) -> dict:
 def add_agreement(rows: list[dict]) -> None:
     """Relative difference of the last step's stress_avg / p_center to IQN-ILS at that step."""
     for r in rows:
-        ref = next((q for q in rows if q["level"] == r["level"] and q["method"] == "iqn-ils"
-                    and q["study"] == r["study"]), None)
+        ref = next(
+            (
+                q
+                for q in rows
+                if q["level"] == r["level"] and q["method"] == "iqn-ils" and q["study"] == r["study"]
+            ),
+            None,
+        )
         r["d_stress_rel"] = r["d_p_center_rel"] = math.nan
         if ref is None or "stress_avg_steps" not in r or "stress_avg_steps" not in ref:
             continue
@@ -207,9 +246,17 @@ def save(rows: list[dict]) -> None:
     """Write the rows, keeping the rows of the other study from an earlier run."""
     RESULTS.mkdir(exist_ok=True)
     rows = merge_json(RESULTS / "coupling.json", rows, key=lambda r: r.get("study"))
-    write_csv(RESULTS / "coupling.csv",
-              [{k: (json.dumps(v) if isinstance(v, dict) else v) for k, v in r.items()
-                if not k.endswith("_steps")} for r in rows])
+    write_csv(
+        RESULTS / "coupling.csv",
+        [
+            {
+                k: (json.dumps(v) if isinstance(v, dict) else v)
+                for k, v in r.items()
+                if not k.endswith("_steps")
+            }
+            for r in rows
+        ],
+    )
 
 
 def main() -> None:
@@ -217,12 +264,18 @@ def main() -> None:
     p.add_argument("--levels", nargs="+", default=["coarse", "medium"])
     p.add_argument("--methods", nargs="+", default=["iqn-ils", "aitken", "constant"])
     p.add_argument("--steps", type=int, default=9, help="time steps per run (of 36 per cycle)")
-    p.add_argument("--level-steps", nargs="*", default=[], metavar="LEVEL=N",
-                   help="per-level steps, e.g. medium=4 (overrides --steps for that level)")
+    p.add_argument(
+        "--level-steps",
+        nargs="*",
+        default=[],
+        metavar="LEVEL=N",
+        help="per-level steps, e.g. medium=4 (overrides --steps for that level)",
+    )
     p.add_argument("--relaxation", type=float, default=0.5, help="constant relaxation factor")
     p.add_argument("--budget", type=float, default=1800.0, help="wall seconds per run at most")
-    p.add_argument("--full", action="store_true",
-                   help="the whole default point (1.5 cycles, IQN-ILS) per level instead")
+    p.add_argument(
+        "--full", action="store_true", help="the whole default point (1.5 cycles, IQN-ILS) per level instead"
+    )
     p.add_argument("--keep", action="store_true", help="keep the run directories")
     p.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     p.add_argument("--out", help=argparse.SUPPRESS)
@@ -233,29 +286,73 @@ def main() -> None:
         return
     level_steps = {k: int(v) for k, v in (s.split("=", 1) for s in a.level_steps)}
     rows = []
-    plan = ([(lv, "iqn-ils", None) for lv in a.levels] if a.full else
-            [(lv, m, level_steps.get(lv, a.steps)) for lv in a.levels for m in a.methods])
+    plan = (
+        [(lv, "iqn-ils", None) for lv in a.levels]
+        if a.full
+        else [(lv, m, level_steps.get(lv, a.steps)) for lv in a.levels for m in a.methods]
+    )
     for level, method, steps in plan:
         t0 = time.perf_counter()
         row = run_child(level, method, steps, a)
         rows.append(row)
-        print(f"[{time.strftime('%H:%M:%S')}] {level} {method}: {row['status']}, "
-              f"{row.get('steps_done')} steps, {time.perf_counter() - t0:.0f} s"
-              + (f" ({row['reason']})" if row.get("reason") else ""), file=sys.stderr, flush=True)
+        print(
+            f"[{time.strftime('%H:%M:%S')}] {level} {method}: {row['status']}, "
+            f"{row.get('steps_done')} steps, {time.perf_counter() - t0:.0f} s"
+            + (f" ({row['reason']})" if row.get("reason") else ""),
+            file=sys.stderr,
+            flush=True,
+        )
     add_agreement(rows)
     if a.full:
-        cols = ["level", "method", "solid_hexes", "fluid_cells", "steps_done", "status", "sigma",
-                "iters_mean", "iters_max", "total_s", "step_s", "fluid_s_step", "solid_s_step",
-                "other_s_step", "other_pct", "fluid_s_run", "setup_s"]
+        cols = [
+            "level",
+            "method",
+            "solid_hexes",
+            "fluid_cells",
+            "steps_done",
+            "status",
+            "sigma",
+            "iters_mean",
+            "iters_max",
+            "total_s",
+            "step_s",
+            "fluid_s_step",
+            "solid_s_step",
+            "other_s_step",
+            "other_pct",
+            "fluid_s_run",
+            "setup_s",
+        ]
     else:
-        cols = ["level", "method", "solid_hexes", "fluid_cells", "steps_done", "status",
-                "iters_mean", "iters_max", "step_s", "fluid_s_step", "solid_s_step",
-                "other_s_step", "other_pct", "fluid_s_run", "stress_avg", "p_center",
-                "d_stress_rel", "d_p_center_rel"]
+        cols = [
+            "level",
+            "method",
+            "solid_hexes",
+            "fluid_cells",
+            "steps_done",
+            "status",
+            "iters_mean",
+            "iters_max",
+            "step_s",
+            "fluid_s_step",
+            "solid_s_step",
+            "other_s_step",
+            "other_pct",
+            "fluid_s_run",
+            "stress_avg",
+            "p_center",
+            "d_stress_rel",
+            "d_p_center_rel",
+        ]
     print_table(rows, cols, right=True)
-    print("\nother (s per run): " + "; ".join(
-        f"{r['level']} {r['method']}: " + ", ".join(f"{k} {v:.2f}" for k, v in r["other_parts_s"].items())
-        for r in rows if "other_parts_s" in r))
+    print(
+        "\nother (s per run): "
+        + "; ".join(
+            f"{r['level']} {r['method']}: " + ", ".join(f"{k} {v:.2f}" for k, v in r["other_parts_s"].items())
+            for r in rows
+            if "other_parts_s" in r
+        )
+    )
     save(rows)
 
 

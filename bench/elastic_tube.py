@@ -94,8 +94,9 @@ class FluidState:
 class TubeFluid:
     """The quasi-1D tube flow of the module docstring, one implicit Euler step at a time."""
 
-    def __init__(self, cells: int = CELLS, length: float = LENGTH, newton_tol: float = 1e-10,
-                 newton_max: int = 100):
+    def __init__(
+        self, cells: int = CELLS, length: float = LENGTH, newton_tol: float = 1e-10, newton_max: int = 100
+    ):
         self.n = cells
         self.dx = length / cells
         self.newton_tol, self.newton_max = newton_tol, newton_max
@@ -124,9 +125,11 @@ class TubeFluid:
         am, ap = a[i - 1] + a[i], a[i] + a[i + 1]
         c = self.dx / dt
         # momentum at interior nodes (rows i)
-        R[i] = ((old.u[i] * old.a[i] - u[i] * a[i]) * c
-                + 0.25 * (am * u[i - 1] * (u[i - 1] + u[i]) - ap * u[i] * (u[i] + u[i + 1]))
-                + 0.25 * (am * (p[i - 1] - p[i]) + ap * (p[i] - p[i + 1])))
+        R[i] = (
+            (old.u[i] * old.a[i] - u[i] * a[i]) * c
+            + 0.25 * (am * u[i - 1] * (u[i - 1] + u[i]) - ap * u[i] * (u[i] + u[i + 1]))
+            + 0.25 * (am * (p[i - 1] - p[i]) + ap * (p[i] - p[i + 1]))
+        )
         add(i, i - 1, 0.25 * am * (2.0 * u[i - 1] + u[i]))
         add(i, i, -a[i] * c + 0.25 * (am * u[i - 1] - ap * (2.0 * u[i] + u[i + 1])))
         add(i, i + 1, -0.25 * ap * u[i])
@@ -149,12 +152,12 @@ class TubeFluid:
         s = math.sqrt(C2 - old.p[n] / 2.0) - (u[n] - old.u[n]) / 4.0
         R[2 * k - 1] = -p[n] + 2.0 * (C2 - s * s)
         add(2 * k - 1, [n, 2 * k - 1], [s, -1.0])
-        J = sparse.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                              shape=(2 * k, 2 * k))
+        J = sparse.csc_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(2 * k, 2 * k)
+        )
         return R, J
 
-    def step(self, old: FluidState, a: np.ndarray, dt: float, t_next: float
-             ) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, old: FluidState, a: np.ndarray, dt: float, t_next: float) -> tuple[np.ndarray, np.ndarray]:
         """Velocity and pressure at ``t_next`` with the wall area ``a`` there.
 
         Newton from the old state; non-finite arrays if it fails (as the tutorial).
@@ -223,11 +226,14 @@ def configurations(names: list[str]) -> dict:
     from orchestrator.coupling import CouplingOptions
 
     test = dict(convergence="relative", converge_on="all", tolerance=1e-5)
-    precice = CouplingOptions(**test, relaxation=0.01, max_columns=50, reuse_steps=8,
-                              filter_limit=1e-3, predictor_order=0)
-    table = {"defaults": CouplingOptions(**test),
-             "precice": precice,
-             "precice-no-reset": replace(precice, reuse_reset_factor=1e300)}
+    precice = CouplingOptions(
+        **test, relaxation=0.01, max_columns=50, reuse_steps=8, filter_limit=1e-3, predictor_order=0
+    )
+    table = {
+        "defaults": CouplingOptions(**test),
+        "precice": precice,
+        "precice-no-reset": replace(precice, reuse_reset_factor=1e300),
+    }
     unknown = [n for n in names if n not in table]
     if unknown:
         raise SystemExit(f"--configs: {', '.join(unknown)} not among {', '.join(table)}")
@@ -244,13 +250,18 @@ def reference_outlet_pressure(directory: Path) -> np.ndarray | None:
     return rows[:, 4]
 
 
-def summarise(name: str, out: dict, windows: int, seconds: float,
-              ref_p: np.ndarray | None) -> dict:
+def summarise(name: str, out: dict, windows: int, seconds: float, ref_p: np.ndarray | None) -> dict:
     its = out["iterations"]
-    row = {"config": name, "windows": f"{len(its)}/{windows}", "total": sum(its),
-           "per_window": sum(its) / len(its) if its else math.nan,
-           "first": its[0] if its else math.nan, "max": max(its) if its else math.nan,
-           "seconds": seconds, "error": out["error"]}
+    row = {
+        "config": name,
+        "windows": f"{len(its)}/{windows}",
+        "total": sum(its),
+        "per_window": sum(its) / len(its) if its else math.nan,
+        "first": its[0] if its else math.nan,
+        "max": max(its) if its else math.nan,
+        "seconds": seconds,
+        "error": out["error"],
+    }
     if ref_p is not None and its:
         m = min(len(its), len(ref_p))
         ours = np.asarray(out["outlet_pressure"][:m])
@@ -272,9 +283,15 @@ def main(argv: list[str] | None = None) -> int:
     sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).parent.resolve()]
 
     ref_p = reference_outlet_pressure(args.reference) if args.reference else None
-    rows = [{"config": "preCICE (published)", "windows": f"{PRECICE['windows']}/100",
-             "total": PRECICE["iterations"], "per_window": PRECICE["iterations"] / PRECICE["windows"],
-             "first": PRECICE["first"]}]
+    rows = [
+        {
+            "config": "preCICE (published)",
+            "windows": f"{PRECICE['windows']}/100",
+            "total": PRECICE["iterations"],
+            "per_window": PRECICE["iterations"] / PRECICE["windows"],
+            "first": PRECICE["first"],
+        }
+    ]
     for name, options in configurations(args.configs).items():
         t0 = time.perf_counter()
         out = run(options, args.windows)

@@ -74,8 +74,12 @@ def measure(name: str, level: str, cycles: float, steps_per_cycle: int, out: Pat
     from orchestrator.problem.scene import load_scene
 
     overrides, expected = EXTREMES[name]
-    base = [f"numerics.mesh={level}", f"numerics.cycles={cycles!r}",
-            f"numerics.steps_per_cycle={steps_per_cycle}", "numerics.vtu_interval=0"]
+    base = [
+        f"numerics.mesh={level}",
+        f"numerics.cycles={cycles!r}",
+        f"numerics.steps_per_cycle={steps_per_cycle}",
+        "numerics.vtu_interval=0",
+    ]
     scene = load_scene(SCENE, base + overrides)
     t0 = time.perf_counter()
     status, reason = "finished", ""
@@ -89,37 +93,66 @@ def measure(name: str, level: str, cycles: float, steps_per_cycle: int, out: Pat
     h = read_history(out / "history.csv")
     its = np.asarray(h["coupling_iterations"][1:], float)
     return {
-        "case": name, "level": level, "overrides": " ".join(overrides), "expected": expected,
-        "status": status, "as_expected": status == expected,
+        "case": name,
+        "level": level,
+        "overrides": " ".join(overrides),
+        "expected": expected,
+        "status": status,
+        "as_expected": status == expected,
         "sigma": _f(summary.get("efficiency")),
         "energy_balance_error": _f(summary.get("energy_balance_error")),
         "its_per_step": float(its.mean()) if its.size else math.nan,
         "its_max": int(its.max()) if its.size else 0,
-        "steps_done": int(summary.get("steps", len(its))), "steps_requested": scene.n_steps,
+        "steps_done": int(summary.get("steps", len(its))),
+        "steps_requested": scene.n_steps,
         "closure_max": _f(summary.get("closure_max")),
         "omega_mu_pi": scene.loading.omega * scene.fluid.mu / math.pi,
         "reynolds": pi_groups(scene).reynolds,
-        "wall_s": wall, "reason": reason,
+        "wall_s": wall,
+        "reason": reason,
     }
 
 
 def run_child(name: str, a) -> dict:
     """One case in its own process (and session, so a budget kill takes OpenFOAM along)."""
     out = Path(tempfile.mkdtemp(prefix="bench-extremes-"))
-    cmd = [sys.executable, __file__, "--child", name, "--out", str(out), "--level", a.level,
-           "--cycles", repr(a.cycles), "--steps-per-cycle", str(a.steps_per_cycle)]
+    cmd = [
+        sys.executable,
+        __file__,
+        "--child",
+        name,
+        "--out",
+        str(out),
+        "--level",
+        a.level,
+        "--cycles",
+        repr(a.cycles),
+        "--steps-per-cycle",
+        str(a.steps_per_cycle),
+    ]
     t0 = time.perf_counter()
-    row = {"case": name, "level": a.level, "overrides": " ".join(EXTREMES[name][0]),
-           "expected": EXTREMES[name][1], "as_expected": False}
+    row = {
+        "case": name,
+        "level": a.level,
+        "overrides": " ".join(EXTREMES[name][0]),
+        "expected": EXTREMES[name][1],
+        "as_expected": False,
+    }
     code, stdout, _ = run_budgeted(cmd, a.budget)
     if code == 0:
         row = json.loads(stdout.strip().splitlines()[-1])
     elif code is None:
-        row |= {"status": "timeout", "wall_s": time.perf_counter() - t0,
-                "reason": f"stopped by --budget {a.budget:.0f} s"}
+        row |= {
+            "status": "timeout",
+            "wall_s": time.perf_counter() - t0,
+            "reason": f"stopped by --budget {a.budget:.0f} s",
+        }
     else:
-        row |= {"status": "error", "wall_s": time.perf_counter() - t0,
-                "reason": f"bench child exited with code {code} (a traceback: a bug)"}
+        row |= {
+            "status": "error",
+            "wall_s": time.perf_counter() - t0,
+            "reason": f"bench child exited with code {code} (a traceback: a bug)",
+        }
     if a.keep:
         row["out"] = str(out)
     else:
@@ -127,8 +160,18 @@ def run_child(name: str, a) -> dict:
     return row
 
 
-COLUMNS = ["case", "status", "sigma", "energy_balance_error", "its_per_step", "steps_done",
-           "steps_requested", "closure_max", "wall_s", "reason"]
+COLUMNS = [
+    "case",
+    "status",
+    "sigma",
+    "energy_balance_error",
+    "its_per_step",
+    "steps_done",
+    "steps_requested",
+    "closure_max",
+    "wall_s",
+    "reason",
+]
 
 
 def save(rows: list[dict]) -> None:
@@ -142,10 +185,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--level", default="draft", choices=["draft", "coarse", "medium", "fine"])
     p.add_argument("--cycles", type=float, default=1.25, help="load cycles per case")
-    p.add_argument("--steps-per-cycle", type=int, default=24,
-                   help="time steps per cycle (cases that set their own keep theirs)")
-    p.add_argument("--only", nargs="+", metavar="NAME", choices=list(EXTREMES),
-                   help="run only these cases")
+    p.add_argument(
+        "--steps-per-cycle",
+        type=int,
+        default=24,
+        help="time steps per cycle (cases that set their own keep theirs)",
+    )
+    p.add_argument("--only", nargs="+", metavar="NAME", choices=list(EXTREMES), help="run only these cases")
     p.add_argument("--budget", type=float, default=1800.0, help="wall seconds per case at most")
     p.add_argument("--keep", action="store_true", help="keep the run directories")
     p.add_argument("--child", help=argparse.SUPPRESS)
@@ -159,9 +205,13 @@ def main() -> None:
     for name in a.only or list(EXTREMES):
         row = run_child(name, a)
         rows.append(row)
-        print(f"[{time.strftime('%H:%M:%S')}] {name}: {row.get('status')}, "
-              f"{row.get('steps_done')}/{row.get('steps_requested')} steps, "
-              f"{fmt(row.get('wall_s'))} s", file=sys.stderr, flush=True)
+        print(
+            f"[{time.strftime('%H:%M:%S')}] {name}: {row.get('status')}, "
+            f"{row.get('steps_done')}/{row.get('steps_requested')} steps, "
+            f"{fmt(row.get('wall_s'))} s",
+            file=sys.stderr,
+            flush=True,
+        )
         save(rows)
     # reasons cut to 110 characters (the JSON has them whole)
     print_table(rows, COLUMNS, cut={"reason": 110})

@@ -98,8 +98,19 @@ def measure(study: str, cells: tuple[int, int, int], config: CaseConfig, work: P
     its = [r.iterations for r in solver_records(log2) if r.field == "p"]
     hit = any(i >= config.max_iterations for i in its)
     status = "ok" if rc == 0 and not hit else ("maxIter" if hit else f"exit {rc}")
-    return Row(study, mesh.n_cells, config.write_format, config.pressure_solver, config.n_outer_correctors,
-               t0, (t2 - t0) / 2, _cpu_per_step(log2), float(np.mean(its)) if its else 0.0, max(its, default=0), status)
+    return Row(
+        study,
+        mesh.n_cells,
+        config.write_format,
+        config.pressure_solver,
+        config.n_outer_correctors,
+        t0,
+        (t2 - t0) / 2,
+        _cpu_per_step(log2),
+        float(np.mean(its)) if its else 0.0,
+        max(its, default=0),
+        status,
+    )
 
 
 def _table(rows: list[Row]) -> str:
@@ -133,7 +144,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(_table(rows[-1:]).splitlines()[-1], flush=True)
         solver_cells = SIZES["10k"]
         for solver in ("PCG-DIC", "PCG-GAMG", "GAMG", "GAMG-algebraicPair", "GAMG-algebraicPair-DIC"):
-            rows.append(measure("p solver", solver_cells, replace(base, pressure_solver=solver), work, args.repeat))
+            rows.append(
+                measure("p solver", solver_cells, replace(base, pressure_solver=solver), work, args.repeat)
+            )
             print(_table(rows[-1:]).splitlines()[-1], flush=True)
         if "50k" in sizes:  # 5 outer loops only: a stalling solver costs 1000 iterations each
             for solver in ("PCG-DIC", "PCG-GAMG", "GAMG-algebraicPair-DIC"):
@@ -141,7 +154,9 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(measure("p solver", SIZES["50k"], config, work, 1))
                 print(_table(rows[-1:]).splitlines()[-1], flush=True)
         for n_outer in (1, 10):  # what the outer loops cost (1: PISO-like, not converged)
-            rows.append(measure("outer", solver_cells, replace(base, n_outer_correctors=n_outer), work, args.repeat))
+            rows.append(
+                measure("outer", solver_cells, replace(base, n_outer_correctors=n_outer), work, args.repeat)
+            )
             print(_table(rows[-1:]).splitlines()[-1], flush=True)
     print()
     print(_table(rows))

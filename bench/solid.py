@@ -29,8 +29,7 @@ def measure(level: str, steps: int, modified: bool) -> dict:
     from orchestrator.problem.scene import load_scene
     from solid import NewtonOptions, pardiso_available
 
-    scene = load_scene(Path(__file__).parents[1] / "cases" / "default.toml",
-                       [f"numerics.mesh={level}"])
+    scene = load_scene(Path(__file__).parents[1] / "cases" / "default.toml", [f"numerics.mesh={level}"])
     t0 = time.perf_counter()
     meshes = build_meshes(scene.geometry, level)
     t_mesh = time.perf_counter() - t0
@@ -50,13 +49,19 @@ def measure(level: str, steps: int, modified: bool) -> dict:
         n_sol += info.total_iterations
     t_steps = time.perf_counter() - t1
     return {
-        "level": level, "hexes": len(meshes.solid.hexes), "dofs": cell.model.ndof,
+        "level": level,
+        "hexes": len(meshes.solid.hexes),
+        "dofs": cell.model.ndof,
         "solver": "pardiso" if pardiso_available() else "scipy",
         "newton": "modified" if modified else "full",
-        "mesh_s": t_mesh, "setup_s": t_setup,
-        "assembly_s": t_asm / max(n_asm, 1), "factorization_s": t_fac / max(n_fac, 1),
-        "solve_s": t_sol / max(n_sol, 1), "factorizations": n_fac,
-        "newton_per_step": its / steps, "step_s": t_steps / steps,
+        "mesh_s": t_mesh,
+        "setup_s": t_setup,
+        "assembly_s": t_asm / max(n_asm, 1),
+        "factorization_s": t_fac / max(n_fac, 1),
+        "solve_s": t_sol / max(n_sol, 1),
+        "factorizations": n_fac,
+        "newton_per_step": its / steps,
+        "step_s": t_steps / steps,
         "peak_mem_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
 
@@ -78,9 +83,21 @@ def main() -> None:
             cmd.append("--full-newton")
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
-    cols = ["level", "hexes", "dofs", "solver", "newton", "setup_s", "assembly_s",
-            "factorization_s", "solve_s", "factorizations", "newton_per_step", "step_s",
-            "peak_mem_MiB"]
+    cols = [
+        "level",
+        "hexes",
+        "dofs",
+        "solver",
+        "newton",
+        "setup_s",
+        "assembly_s",
+        "factorization_s",
+        "solve_s",
+        "factorizations",
+        "newton_per_step",
+        "step_s",
+        "peak_mem_MiB",
+    ]
     print(" | ".join(f"{c:>15}" for c in cols))
     for r in rows:
         print(" | ".join(f"{r[c]:>15.3g}" if isinstance(r[c], float) else f"{r[c]:>15}" for c in cols))

@@ -49,22 +49,58 @@ BUSY_S = 900.0
 #: (model, mesh, steps per cycle, coupling tolerance); the slice model has no coupling.
 SLICES = [("slice", m, s, None) for m in LEVELS for s in (18, 36, 72)]
 PLANS = {
-    "quick": {scene: [("3d", "draft", 36, 1e-4), ("3d", "coarse", 36, 1e-4),
-                      ("slice", "draft", 36, None), ("slice", "coarse", 36, None),
-                      ("slice", "medium", 36, None)] for scene in SCENES},
+    "quick": {
+        scene: [
+            ("3d", "draft", 36, 1e-4),
+            ("3d", "coarse", 36, 1e-4),
+            ("slice", "draft", 36, None),
+            ("slice", "coarse", 36, None),
+            ("slice", "medium", 36, None),
+        ]
+        for scene in SCENES
+    },
     "full": {
-        "default": [("3d", "draft", 36, 1e-4), ("3d", "coarse", 18, 1e-4),
-                    ("3d", "coarse", 36, 1e-3), ("3d", "coarse", 36, 1e-4),
-                    ("3d", "coarse", 36, 2.5e-5), ("3d", "medium", 36, 2.5e-5), *SLICES],
-        "small": [("3d", "draft", 36, 1e-4), ("3d", "coarse", 36, 1e-4),
-                  ("3d", "coarse", 36, 2.5e-5), *SLICES],
-        "large": [("3d", "draft", 36, 1e-4), ("3d", "coarse", 36, 1e-4),
-                  ("3d", "coarse", 36, 2.5e-5), *SLICES],
+        "default": [
+            ("3d", "draft", 36, 1e-4),
+            ("3d", "coarse", 18, 1e-4),
+            ("3d", "coarse", 36, 1e-3),
+            ("3d", "coarse", 36, 1e-4),
+            ("3d", "coarse", 36, 2.5e-5),
+            ("3d", "medium", 36, 2.5e-5),
+            *SLICES,
+        ],
+        "small": [
+            ("3d", "draft", 36, 1e-4),
+            ("3d", "coarse", 36, 1e-4),
+            ("3d", "coarse", 36, 2.5e-5),
+            *SLICES,
+        ],
+        "large": [
+            ("3d", "draft", 36, 1e-4),
+            ("3d", "coarse", 36, 1e-4),
+            ("3d", "coarse", 36, 2.5e-5),
+            *SLICES,
+        ],
     },
 }
-COLUMNS = ("scene", "label", "model", "mesh", "steps", "tolerance", "status", "sigma",
-           "sigma_error", "p_center_max", "p_center_error", "wall_s", "speedup", "load",
-           "reference", "reused")
+COLUMNS = (
+    "scene",
+    "label",
+    "model",
+    "mesh",
+    "steps",
+    "tolerance",
+    "status",
+    "sigma",
+    "sigma_error",
+    "p_center_max",
+    "p_center_error",
+    "wall_s",
+    "speedup",
+    "load",
+    "reference",
+    "reused",
+)
 
 
 def label(model: str, mesh: str, steps: int, tol: float | None) -> str:
@@ -73,8 +109,12 @@ def label(model: str, mesh: str, steps: int, tol: float | None) -> str:
 
 
 def overrides(scene: str, model: str, mesh: str, steps: int, tol: float | None) -> list[str]:
-    o = SCENES[scene] + [f"numerics.fidelity={model}", f"numerics.mesh={mesh}",
-                         f"numerics.steps_per_cycle={steps}", "numerics.vtu_interval=0"]
+    o = SCENES[scene] + [
+        f"numerics.fidelity={model}",
+        f"numerics.mesh={mesh}",
+        f"numerics.steps_per_cycle={steps}",
+        "numerics.vtu_interval=0",
+    ]
     return o + ([f"coupling.tolerance={tol!r}"] if tol is not None else [])
 
 
@@ -87,8 +127,7 @@ def _finished(out: Path, scene) -> bool:
         written = tomllib.loads((out / "scene.toml").read_text())
     except (OSError, ValueError):
         return False
-    return summary.get("status") == "finished" and written == json.loads(
-        json.dumps(scene_to_dict(scene)))
+    return summary.get("status") == "finished" and written == json.loads(json.dumps(scene_to_dict(scene)))
 
 
 def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool) -> dict:
@@ -109,8 +148,17 @@ def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool) -> dict:
         status, reused = "busy", True
     if not reused:
         resume = (out / "checkpoint" / "state.npz").exists()
-        cmd = [sys.executable, "-m", "orchestrator.workflows.cli", "run", str(SCENE), "--out", str(out),
-               "--quiet", *sum((["--set", o] for o in overrides(scene_name, *cfg)), [])]
+        cmd = [
+            sys.executable,
+            "-m",
+            "orchestrator.workflows.cli",
+            "run",
+            str(SCENE),
+            "--out",
+            str(out),
+            "--quiet",
+            *sum((["--set", o] for o in overrides(scene_name, *cfg)), []),
+        ]
         if resume:
             cmd.append("--resume")
         print(f"[{scene_name}] {name}: {'resuming' if resume else 'running'}", flush=True)
@@ -118,9 +166,17 @@ def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool) -> dict:
         status = {0: "finished", None: "timeout"}.get(code, "failed")
         if status == "failed":
             print(stderr[-800:], file=sys.stderr)
-    row = {"scene": scene_name, "label": name, "model": model, "mesh": mesh, "steps": steps,
-           "tolerance": tol if tol is not None else "", "status": status, "reused": reused,
-           "load": round(os.getloadavg()[0], 2)}
+    row = {
+        "scene": scene_name,
+        "label": name,
+        "model": model,
+        "mesh": mesh,
+        "steps": steps,
+        "tolerance": tol if tol is not None else "",
+        "status": status,
+        "reused": reused,
+        "load": round(os.getloadavg()[0], 2),
+    }
     try:
         summary = json.loads((out / "summary.json").read_text())
         h = read_history(out / "history.csv")
@@ -131,14 +187,17 @@ def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool) -> dict:
     wall = float(sum(w for w in h["wall_time_s"] if math.isfinite(w)))
     if summary.get("model") == "slice":  # the section table is built before the first row
         wall += float(summary.get("slice", {}).get("table_build_time_s", 0.0) or 0.0)
-    return row | {"status": status, "sigma": float(summary.get("efficiency", math.nan)),
-                  "p_center_max": float(summary.get("max_p_center", math.nan)), "wall_s": wall}
+    return row | {
+        "status": status,
+        "sigma": float(summary.get("efficiency", math.nan)),
+        "p_center_max": float(summary.get("max_p_center", math.nan)),
+        "wall_s": wall,
+    }
 
 
 def reference_of(rows: list[dict]) -> dict | None:
     """The finished 3D run of the finest mesh, then most steps, then tightest tolerance."""
-    done = [r for r in rows if r["model"] == "3d" and r["status"] == "finished"
-            and math.isfinite(r["sigma"])]
+    done = [r for r in rows if r["model"] == "3d" and r["status"] == "finished" and math.isfinite(r["sigma"])]
     if not done:
         return None
     return max(done, key=lambda r: (LEVELS.index(r["mesh"]), r["steps"], -float(r["tolerance"])))
@@ -154,9 +213,8 @@ def add_errors(rows: list[dict]) -> None:
             r["reference"] = ref["label"] if ref else ""
             ok = ref is not None and math.isfinite(r.get("sigma", math.nan))
             r["sigma_error"] = abs(r["sigma"] / ref["sigma"] - 1) if ok else math.nan
-            r["p_center_error"] = (abs(r["p_center_max"] / ref["p_center_max"] - 1)
-                                   if ok else math.nan)
-            r["speedup"] = (ref["wall_s"] / r["wall_s"] if ok and r["wall_s"] > 0 else math.nan)
+            r["p_center_error"] = abs(r["p_center_max"] / ref["p_center_max"] - 1) if ok else math.nan
+            r["speedup"] = ref["wall_s"] / r["wall_s"] if ok and r["wall_s"] > 0 else math.nan
 
 
 def pareto(points: list[tuple[float, float]]) -> list[int]:
@@ -177,21 +235,41 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     scenes = sorted({r["scene"] for r in rows}, key=list(SCENES).index)
-    fig, axes = plt.subplots(1, len(scenes), figsize=(5.2 * len(scenes), 4.4), dpi=120,
-                             squeeze=False)
+    fig, axes = plt.subplots(1, len(scenes), figsize=(5.2 * len(scenes), 4.4), dpi=120, squeeze=False)
     for ax, scene in zip(axes[0], scenes):
-        pts = [r for r in rows if r["scene"] == scene and r["label"] != r["reference"]
-               and math.isfinite(r["sigma_error"]) and r["wall_s"] > 0]
+        pts = [
+            r
+            for r in rows
+            if r["scene"] == scene
+            and r["label"] != r["reference"]
+            and math.isfinite(r["sigma_error"])
+            and r["wall_s"] > 0
+        ]
         for model, marker in (("3d", "s"), ("slice", "o")):
             sel = [r for r in pts if r["model"] == model]
-            ax.scatter([r["wall_s"] for r in sel], [max(r["sigma_error"], 1e-5) for r in sel],
-                       marker=marker, label=model, alpha=0.8)
+            ax.scatter(
+                [r["wall_s"] for r in sel],
+                [max(r["sigma_error"], 1e-5) for r in sel],
+                marker=marker,
+                label=model,
+                alpha=0.8,
+            )
             for r in sel:
-                ax.annotate(r["label"].replace(f"{model}-", ""), (r["wall_s"], max(r["sigma_error"], 1e-5)),
-                            fontsize=6, xytext=(3, 3), textcoords="offset points")
+                ax.annotate(
+                    r["label"].replace(f"{model}-", ""),
+                    (r["wall_s"], max(r["sigma_error"], 1e-5)),
+                    fontsize=6,
+                    xytext=(3, 3),
+                    textcoords="offset points",
+                )
         front = [pts[i] for i in pareto([(r["wall_s"], r["sigma_error"]) for r in pts])]
-        ax.plot([r["wall_s"] for r in front], [max(r["sigma_error"], 1e-5) for r in front],
-                "k--", lw=0.8, label="Pareto front")
+        ax.plot(
+            [r["wall_s"] for r in front],
+            [max(r["sigma_error"], 1e-5) for r in front],
+            "k--",
+            lw=0.8,
+            label="Pareto front",
+        )
         ax.axhline(0.03, color="0.6", lw=0.8, ls=":", label="3 %")
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -221,24 +299,37 @@ def main() -> None:
     args = ap.parse_args()
 
     # the slice runs first: seconds each, and their times are not disturbed by 3D runs
-    plan = sorted(((s, cfg) for s in args.scenes for cfg in PLANS[args.plan][s]),
-                  key=lambda sc: sc[1][0] != "slice")
+    plan = sorted(
+        ((s, cfg) for s in args.scenes for cfg in PLANS[args.plan][s]), key=lambda sc: sc[1][0] != "slice"
+    )
     rows = [run_one(s, cfg, args.budget, args.fresh) for s, cfg in plan]
-    rows.sort(key=lambda r: (list(SCENES).index(r["scene"]), r["model"], LEVELS.index(r["mesh"]),
-                             r["steps"]))
+    rows.sort(key=lambda r: (list(SCENES).index(r["scene"]), r["model"], LEVELS.index(r["mesh"]), r["steps"]))
     add_errors(rows)
     RESULTS.mkdir(exist_ok=True)
     write_csv(RESULTS / "tradeoff.csv", rows, list(COLUMNS))
     write_atomic(RESULTS / "tradeoff.json", json.dumps(rows, indent=1, default=str) + "\n")
     plot(rows, RESULTS / "tradeoff.png")
-    shown = ("scene", "label", "status", "sigma", "sigma_error", "p_center_max",
-             "p_center_error", "wall_s", "speedup", "load", "reused")
+    shown = (
+        "scene",
+        "label",
+        "status",
+        "sigma",
+        "sigma_error",
+        "p_center_max",
+        "p_center_error",
+        "wall_s",
+        "speedup",
+        "load",
+        "reused",
+    )
     widths = [max(len(c), *(len(_fmt(r.get(c, ""))) for r in rows)) for c in shown]
     print("  ".join(c.ljust(w) for c, w in zip(shown, widths)))
     for r in rows:
         print("  ".join(_fmt(r.get(c, "")).ljust(w) for c, w in zip(shown, widths)))
-    print(f"reference per scene: the finished 3D run of the finest mesh/steps/tolerance; "
-          f"written {RESULTS / 'tradeoff.csv'}, .json, .png")
+    print(
+        f"reference per scene: the finished 3D run of the finest mesh/steps/tolerance; "
+        f"written {RESULTS / 'tradeoff.csv'}, .json, .png"
+    )
 
 
 if __name__ == "__main__":

@@ -39,10 +39,20 @@ log = logging.getLogger(__name__)
 Role = Literal["moving_wall", "rigid_wall", "symmetry", "outlet", "inlet"]
 #: polyMesh patch type of each role.
 ROLES: Mapping[str, str] = MappingProxyType(
-    {"moving_wall": "wall", "rigid_wall": "wall", "symmetry": "symmetryPlane", "outlet": "patch", "inlet": "patch"}
+    {
+        "moving_wall": "wall",
+        "rigid_wall": "wall",
+        "symmetry": "symmetryPlane",
+        "outlet": "patch",
+        "inlet": "patch",
+    }
 )
 DEFAULT_ROLES: Mapping[str, str] = MappingProxyType(
-    {layout.WALL_PATCH: "moving_wall", **{s: "symmetry" for s in layout.SYMMETRY_PATCHES}, layout.EXIT_PATCH: "outlet"}
+    {
+        layout.WALL_PATCH: "moving_wall",
+        **{s: "symmetry" for s in layout.SYMMETRY_PATCHES},
+        layout.EXIT_PATCH: "outlet",
+    }
 )
 
 #: Pressure solver presets (see bench/fluid.py for their cost on the long thin mesh).
@@ -64,7 +74,11 @@ PRESSURE_SOLVERS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
         "PCG-DIC": {"solver": "PCG", "preconditioner": "DIC"},
         "PCG-GAMG": {
             "solver": "PCG",
-            "preconditioner": {"preconditioner": "GAMG", "smoother": "DICGaussSeidel", "agglomerator": "algebraicPair"},
+            "preconditioner": {
+                "preconditioner": "GAMG",
+                "smoother": "DICGaussSeidel",
+                "agglomerator": "algebraicPair",
+            },
         },
     }
 )
@@ -165,7 +179,9 @@ class CaseConfig:
         if self.write_format not in ("binary", "ascii"):
             raise ValueError(f"CaseConfig.write_format: 'binary' or 'ascii', got {self.write_format!r}")
         if self.pressure_solver not in PRESSURE_SOLVERS:
-            raise ValueError(f"CaseConfig.pressure_solver: one of {sorted(PRESSURE_SOLVERS)}, got {self.pressure_solver!r}")
+            raise ValueError(
+                f"CaseConfig.pressure_solver: one of {sorted(PRESSURE_SOLVERS)}, got {self.pressure_solver!r}"
+            )
         bad = {k: v for k, v in self.patch_roles.items() if v not in ROLES}
         if bad:
             raise ValueError(f"CaseConfig.patch_roles: roles must be in {sorted(ROLES)}, got {bad}")
@@ -183,7 +199,9 @@ class CaseConfig:
             if not (getattr(self, name) > 0):
                 raise ValueError(f"CaseConfig.{name} must be > 0, got {getattr(self, name)}")
         if int(self.paraview_interval) != self.paraview_interval or self.paraview_interval < 0:
-            raise ValueError(f"CaseConfig.paraview_interval must be an integer >= 0, got {self.paraview_interval}")
+            raise ValueError(
+                f"CaseConfig.paraview_interval must be an integer >= 0, got {self.paraview_interval}"
+            )
         if self.mesh_motion not in ("laplacian", "harmonic"):
             raise ValueError(f"CaseConfig.mesh_motion: 'laplacian' or 'harmonic', got {self.mesh_motion!r}")
         object.__setattr__(self, "patch_roles", MappingProxyType(dict(self.patch_roles)))  # immutable copy
@@ -232,10 +250,18 @@ _ZERO_VECTOR = Uniform((0.0, 0.0, 0.0))
 
 def _field_bcs(config: CaseConfig) -> dict[str, dict[str, dict]]:
     """Boundary conditions of U, p, pointDisplacement for each patch, from its role."""
-    table: dict[str, dict[str, dict]] = {layout.VELOCITY: {}, layout.PRESSURE: {}, layout.POINT_DISPLACEMENT: {}}
+    table: dict[str, dict[str, dict]] = {
+        layout.VELOCITY: {},
+        layout.PRESSURE: {},
+        layout.POINT_DISPLACEMENT: {},
+    }
     for name, role in config.patch_roles.items():
         if role in ("moving_wall", "rigid_wall"):
-            u = {"type": "movingWallVelocity", "value": _ZERO_VECTOR} if role == "moving_wall" else {"type": "noSlip"}
+            u = (
+                {"type": "movingWallVelocity", "value": _ZERO_VECTOR}
+                if role == "moving_wall"
+                else {"type": "noSlip"}
+            )
             p = {"type": "fixedFluxPressure", "value": Uniform(0.0)}
             d = {"type": "fixedValue", "value": _ZERO_VECTOR}
         elif role == "symmetry":
@@ -245,7 +271,11 @@ def _field_bcs(config: CaseConfig) -> dict[str, dict[str, dict]]:
             u = {"type": "zeroGradient"}
             p = {"type": "fixedValue", "value": Uniform(float(config.fluid.kinematic_pressure(p_pa)))}
             d = {"type": "slip"}
-        table[layout.VELOCITY][name], table[layout.PRESSURE][name], table[layout.POINT_DISPLACEMENT][name] = u, p, d
+        table[layout.VELOCITY][name], table[layout.PRESSURE][name], table[layout.POINT_DISPLACEMENT][name] = (
+            u,
+            p,
+            d,
+        )
     return table
 
 
@@ -271,7 +301,13 @@ def _fv_solution(config: CaseConfig) -> dict:
     p = {**base, "tolerance": config.tolerance, "relTol": 0.01, **cap}
     p_final = {**base, "tolerance": config.tolerance, "relTol": 0.0, **cap}
     # U to full tolerance in every outer loop: a loose U solve lets the loop drift
-    u_solver = {"solver": "PBiCGStab", "preconditioner": "DILU", "tolerance": config.tolerance, "relTol": 0.0, **cap}
+    u_solver = {
+        "solver": "PBiCGStab",
+        "preconditioner": "DILU",
+        "tolerance": config.tolerance,
+        "relTol": 0.0,
+        **cap,
+    }
     solvers = {"p": p, "pFinal": p_final, '"pcorr.*"': {**p_final}, '"U.*"': u_solver}
     if config.moving:
         # PCG: GAMG stalls on some of these anisotropic meshes (see PRESSURE_SOLVERS)
@@ -314,13 +350,22 @@ def _function_objects(config: CaseConfig) -> dict:
             "surfaceFormat": "raw",
             "interpolate": False,
             "fields": [layout.PRESSURE, layout.SHEAR],
-            "surfaces": [w for name in walls for w in (name, {"type": "patch", "patches": [name], "interpolate": False, "triangulate": False})],
+            "surfaces": [
+                w
+                for name in walls
+                for w in (
+                    name,
+                    {"type": "patch", "patches": [name], "interpolate": False, "triangulate": False},
+                )
+            ],
             **common,
         },
     }
 
 
-def write_control_dict(case_dir: Path, config: CaseConfig, start_time: str, end_time: float, dt: float) -> Path:
+def write_control_dict(
+    case_dir: Path, config: CaseConfig, start_time: str, end_time: float, dt: float
+) -> Path:
     """(Re)write ``system/controlDict`` to run from ``start_time`` to ``end_time`` by ``dt`` (s)."""
     body = {
         "application": layout.SOLVER,
@@ -341,7 +386,9 @@ def write_control_dict(case_dir: Path, config: CaseConfig, start_time: str, end_
         "adjustTimeStep": False,
         "functions": _function_objects(config),
     }
-    return write_foam(Path(case_dir) / layout.CONTROL_DICT, FoamHeader("dictionary", "controlDict", "system"), body)
+    return write_foam(
+        Path(case_dir) / layout.CONTROL_DICT, FoamHeader("dictionary", "controlDict", "system"), body
+    )
 
 
 def _dict_file(case_dir: Path, rel: str, body: dict) -> None:
@@ -431,7 +478,9 @@ def open_case(case_dir: str | Path, mesh: HexMesh, config: CaseConfig) -> FoamCa
     case_dir = Path(case_dir)
     boundary_file = case_dir / layout.POLYMESH_DIR / "boundary"
     if not boundary_file.is_file():
-        raise FileNotFoundError(f"open_case: {boundary_file} does not exist; write the case with write_case first")
+        raise FileNotFoundError(
+            f"open_case: {boundary_file} does not exist; write the case with write_case first"
+        )
     _check_roles(mesh, config)
     poly = PolyMesh.from_hex(mesh, {name: ROLES[r] for name, r in config.patch_roles.items()})
     on_disk = read_foam(boundary_file).body
@@ -446,7 +495,9 @@ def _check_roles(mesh: HexMesh, config: CaseConfig) -> None:
     missing = sorted(set(mesh.patches) - set(config.patch_roles))
     extra = sorted(set(config.patch_roles) - set(mesh.patches))
     if missing or extra:
-        raise ValueError(f"config.patch_roles: mesh patches without a role {missing}, roles for absent patches {extra}")
+        raise ValueError(
+            f"config.patch_roles: mesh patches without a role {missing}, roles for absent patches {extra}"
+        )
     movers = config.patches_with("moving_wall")
     if len(movers) > 1:
         raise ValueError(f"config.patch_roles: at most one moving_wall patch, got {movers}")

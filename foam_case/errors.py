@@ -67,7 +67,9 @@ _SOLVING = re.compile(
     r"^(\w+):\s+Solving for (\w+), Initial residual = (\S+), Final residual = (\S+), No Iterations (\d+)",
     re.MULTILINE,
 )
-_FATAL = re.compile(r"FOAM FATAL (IO )?ERROR|Foam::error::printStack|Foam::sigFpe::sigHandler|Foam::sigSegv::sigHandler")
+_FATAL = re.compile(
+    r"FOAM FATAL (IO )?ERROR|Foam::error::printStack|Foam::sigFpe::sigHandler|Foam::sigSegv::sigHandler"
+)
 _TIME_LINE = re.compile(r"^Time = (\S+)", re.MULTILINE)
 
 
@@ -81,8 +83,14 @@ def _excerpt(text: str, start: int, lines: int = 12) -> str:
     return "\n".join(text[start:].splitlines()[:lines])
 
 
-def check_log(text: str, returncode: int, max_iterations: int, case_dir: Path, log_path: Path,
-              stall_residual: float = 0.0) -> list[str]:
+def check_log(
+    text: str,
+    returncode: int,
+    max_iterations: int,
+    case_dir: Path,
+    log_path: Path,
+    stall_residual: float = 0.0,
+) -> list[str]:
     """Raise the matching :class:`FoamError` for a failed run; return the ``Time =`` values.
 
     Order of the checks: fatal error (the most specific message), then solver
@@ -95,9 +103,15 @@ def check_log(text: str, returncode: int, max_iterations: int, case_dir: Path, l
         raise FoamFatalError(f"OpenFOAM failed (exit code {returncode}):\n{where}", case_dir, log_path)
     for rec in solver_records(text):
         if rec.iterations >= max_iterations and rec.final_residual <= stall_residual:
-            log.warning("%s for %s hit maxIter %d at residual %g (<= %g, accepted) [%s]",
-                        rec.solver, rec.field, max_iterations, rec.final_residual,
-                        stall_residual, log_path)
+            log.warning(
+                "%s for %s hit maxIter %d at residual %g (<= %g, accepted) [%s]",
+                rec.solver,
+                rec.field,
+                max_iterations,
+                rec.final_residual,
+                stall_residual,
+                log_path,
+            )
         elif rec.iterations >= max_iterations:
             raise SolverNotConvergedError(
                 f"{rec.solver} for {rec.field} hit maxIter {max_iterations} "
@@ -106,7 +120,9 @@ def check_log(text: str, returncode: int, max_iterations: int, case_dir: Path, l
                 log_path,
             )
         if not (rec.initial_residual == rec.initial_residual and rec.final_residual == rec.final_residual):
-            raise SolverNotConvergedError(f"{rec.solver} for {rec.field}: residual is NaN", case_dir, log_path)
+            raise SolverNotConvergedError(
+                f"{rec.solver} for {rec.field}: residual is NaN", case_dir, log_path
+            )
     times = _TIME_LINE.findall(text)
     if not times or "\nEnd" not in text:
         raise StepNotRunError("the solver advanced no time step (no 'Time =' line)", case_dir, log_path)

@@ -244,7 +244,9 @@ def render_foam(header: FoamHeader, body: Body) -> bytes:
     """Bytes of a complete OpenFOAM file (header, body, end marker)."""
     binary = header.format == "binary"
     if isinstance(body, dict) and header.cls == "polyBoundaryMesh":
-        patches = b"".join(name.encode() + b"\n" + _dict_bytes(p, False, 0) + b"\n" for name, p in body.items())
+        patches = b"".join(
+            name.encode() + b"\n" + _dict_bytes(p, False, 0) + b"\n" for name, p in body.items()
+        )
         text = b"\n%d\n(\n" % len(body) + patches + b")"
     elif isinstance(body, dict):
         text = b"\n" + _entries_bytes(body, binary, 0)
@@ -253,8 +255,7 @@ def render_foam(header: FoamHeader, body: Body) -> bytes:
             text = b"\n" + _list_bytes(body.offsets, True) + b"\n" + _list_bytes(body.labels, True)
         else:  # faceList: N(a b c ...) per face
             faces = "\n".join(
-                f"{len(f)}(" + " ".join(map(str, f)) + ")"
-                for f in np.split(body.labels, body.offsets[1:-1])
+                f"{len(f)}(" + " ".join(map(str, f)) + ")" for f in np.split(body.labels, body.offsets[1:-1])
             )
             text = f"\n{len(body)}\n(\n{faces}\n)".encode()
     elif isinstance(body, np.ndarray):
@@ -316,7 +317,7 @@ class _Parser:
 
     def expect(self, char: bytes) -> None:
         if self.peek() != char:
-            raise self.error(f"expected {char.decode()!r}, found {self.data[self.pos:self.pos+20]!r}")
+            raise self.error(f"expected {char.decode()!r}, found {self.data[self.pos : self.pos + 20]!r}")
         self.pos += 1
 
     def word(self) -> str:
@@ -334,7 +335,7 @@ class _Parser:
         pos = start
         while pos < len(data):
             c = data[pos : pos + 1]
-            if c in _WHITESPACE or c in b"{};[]\"":
+            if c in _WHITESPACE or c in b'{};[]"':
                 break
             if c == b"(":
                 depth += 1
@@ -344,7 +345,7 @@ class _Parser:
                 depth -= 1
             pos += 1
         if pos == start:
-            raise self.error(f"expected a word, found {data[start:start+20]!r}")
+            raise self.error(f"expected a word, found {data[start : start + 20]!r}")
         self.pos = pos
         return data[start:pos].decode()
 

@@ -33,9 +33,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 # Outward faces of a hex in VTK/OpenFOAM ordering (right-hand rule gives the outward normal).
-HEX_FACES = np.array(
-    [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
-)
+HEX_FACES = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -75,8 +73,18 @@ def cell_volumes(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
 
 
 #: Corner i of a VTK/OpenFOAM hexahedron and its three edge neighbours, right-handed.
-_HEX_CORNERS = np.array([[0, 1, 3, 4], [1, 2, 0, 5], [2, 3, 1, 6], [3, 0, 2, 7],
-                         [4, 7, 5, 0], [5, 4, 6, 1], [6, 5, 7, 2], [7, 6, 4, 3]])
+_HEX_CORNERS = np.array(
+    [
+        [0, 1, 3, 4],
+        [1, 2, 0, 5],
+        [2, 3, 1, 6],
+        [3, 0, 2, 7],
+        [4, 7, 5, 0],
+        [5, 4, 6, 1],
+        [6, 5, 7, 2],
+        [7, 6, 4, 3],
+    ]
+)
 
 
 def corner_jacobians(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
@@ -136,15 +144,24 @@ class HexMesh:
         if not np.all(np.isfinite(points)):
             raise ValueError("HexMesh.points: all coordinates must be finite")
         cells = np.asarray(self.cells)
-        if cells.ndim != 2 or cells.shape[1] != 8 or len(cells) == 0 or not np.issubdtype(cells.dtype, np.integer):
-            raise ValueError(f"HexMesh.cells: need integer shape (M, 8) with M > 0, got {cells.dtype} {cells.shape}")
+        if (
+            cells.ndim != 2
+            or cells.shape[1] != 8
+            or len(cells) == 0
+            or not np.issubdtype(cells.dtype, np.integer)
+        ):
+            raise ValueError(
+                f"HexMesh.cells: need integer shape (M, 8) with M > 0, got {cells.dtype} {cells.shape}"
+            )
         if cells.min() < 0 or cells.max() >= len(points):
             raise ValueError(f"HexMesh.cells: point ids must be in [0, {len(points) - 1}]")
         patches = {}
         for name, quads in self.patches.items():
             quads = np.asarray(quads)
             if quads.ndim != 2 or quads.shape[1] != 4 or not np.issubdtype(quads.dtype, np.integer):
-                raise ValueError(f"HexMesh.patches[{name!r}]: need integer shape (K, 4), got {quads.dtype} {quads.shape}")
+                raise ValueError(
+                    f"HexMesh.patches[{name!r}]: need integer shape (K, 4), got {quads.dtype} {quads.shape}"
+                )
             if len(quads) and (quads.min() < 0 or quads.max() >= len(points)):
                 raise ValueError(f"HexMesh.patches[{name!r}]: point ids must be in [0, {len(points) - 1}]")
             patches[str(name)] = _frozen(quads.astype(np.int64))
@@ -201,7 +218,13 @@ def box_mesh(
     ``grading_z`` (``grading_y``) is the ratio of the last to the first cell length along
     z (y), > 0; ``grading_y < 1`` refines towards the wall at y = y_half.
     """
-    for name, v in (("x_half", x_half), ("y_half", y_half), ("length", length), ("grading_z", grading_z), ("grading_y", grading_y)):
+    for name, v in (
+        ("x_half", x_half),
+        ("y_half", y_half),
+        ("length", length),
+        ("grading_z", grading_z),
+        ("grading_y", grading_y),
+    ):
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"box_mesh: {name} must be finite and > 0, got {v}")
     for name, n in (("nx", nx), ("ny", ny), ("nz", nz)):
@@ -216,12 +239,22 @@ def box_mesh(
     i, j, k = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
     i, j, k = i.ravel(), j.ravel(), k.ravel()
     cells = np.column_stack(
-        [idx[i, j, k], idx[i + 1, j, k], idx[i + 1, j + 1, k], idx[i, j + 1, k],
-         idx[i, j, k + 1], idx[i + 1, j, k + 1], idx[i + 1, j + 1, k + 1], idx[i, j + 1, k + 1]]
+        [
+            idx[i, j, k],
+            idx[i + 1, j, k],
+            idx[i + 1, j + 1, k],
+            idx[i, j + 1, k],
+            idx[i, j, k + 1],
+            idx[i + 1, j, k + 1],
+            idx[i + 1, j + 1, k + 1],
+            idx[i, j + 1, k + 1],
+        ]
     )
 
     def side(a: np.ndarray) -> np.ndarray:  # quads of a 2-D slice of the index grid
-        return np.column_stack([a[:-1, :-1].ravel(), a[1:, :-1].ravel(), a[1:, 1:].ravel(), a[:-1, 1:].ravel()])
+        return np.column_stack(
+            [a[:-1, :-1].ravel(), a[1:, :-1].ravel(), a[1:, 1:].ravel(), a[:-1, 1:].ravel()]
+        )
 
     patches = {
         WALL_PATCH: np.vstack([side(idx[-1, :, :]), side(idx[:, -1, :])]),
@@ -316,7 +349,9 @@ class PolyMesh:
             for q in np.sort(quads, axis=1).tolist():
                 f = bnd_keys.get(tuple(q))
                 if f is None:
-                    raise ValueError(f"HexMesh.patches[{name!r}]: quad {q} is not a boundary face of the cells")
+                    raise ValueError(
+                        f"HexMesh.patches[{name!r}]: quad {q} is not a boundary face of the cells"
+                    )
                 if f in seen:
                     raise ValueError(f"HexMesh.patches[{name!r}]: quad {q} is listed twice")
                 seen.add(f)
@@ -345,7 +380,9 @@ def write_polymesh(case_dir: str | Path, mesh: PolyMesh, fmt: Format = "binary")
     d = Path(case_dir) / POLYMESH_DIR
     location = str(POLYMESH_DIR)
     n_points, n_faces = len(mesh.points), len(mesh.faces)
-    note = {"note": f'"nPoints:{n_points}  nCells:{mesh.n_cells}  nFaces:{n_faces}  nInternalFaces:{mesh.n_internal_faces}"'}
+    note = {
+        "note": f'"nPoints:{n_points}  nCells:{mesh.n_cells}  nFaces:{n_faces}  nInternalFaces:{mesh.n_internal_faces}"'
+    }
     arrays = {"points": mesh.points, "owner": mesh.owner, "neighbour": mesh.neighbour}
     for name, arr in arrays.items():
         extra = note if name != "points" else {}

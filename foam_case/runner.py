@@ -95,21 +95,24 @@ class StepResult:
     wall_time: float
 
 
-def _check_cells(points: np.ndarray, cells: np.ndarray, when: str, case_dir: Path,
-                 log_path: Path | None) -> None:
+def _check_cells(
+    points: np.ndarray, cells: np.ndarray, when: str, case_dir: Path, log_path: Path | None
+) -> None:
     """Raise :class:`NegativeCellVolumeError` if a cell has volume <= 0 or a folded corner."""
     vol = cell_volumes(points, cells)
     if np.any(vol <= 0):
         bad = np.flatnonzero(vol <= 0)
         raise NegativeCellVolumeError(
             f"{len(bad)} cells with volume <= 0 {when} (first: cell {bad[0]}, {vol[bad[0]]:.3g} m^3)",
-            case_dir, log_path,
+            case_dir,
+            log_path,
         )
     folded = inverted_corners(points, cells)
     if folded.size:
         raise NegativeCellVolumeError(
             f"{len(folded)} cells with an inverted corner {when} (first: cell {folded[0]})",
-            case_dir, log_path,
+            case_dir,
+            log_path,
         )
 
 
@@ -160,8 +163,9 @@ class FoamRunner:
         Input point ids of the moving wall, the order of displacements and point results.
     """
 
-    def __init__(self, case: FoamCase, timeout: float | None = None,
-                 mesh_motion: MeshMotion | None = None) -> None:
+    def __init__(
+        self, case: FoamCase, timeout: float | None = None, mesh_motion: MeshMotion | None = None
+    ) -> None:
         self.case = case
         self.case_dir = case.case_dir
         self.timeout = timeout
@@ -185,16 +189,26 @@ class FoamRunner:
         cfg = case.config
         given = cfg.moving and cfg.mesh_motion == "harmonic"  # the caller moves the mesh
         if given and mesh_motion is None:
-            raise ValueError("FoamRunner: CaseConfig.mesh_motion 'harmonic' needs a mesh_motion callable "
-                             "(every point's displacement from the wall's)")
+            raise ValueError(
+                "FoamRunner: CaseConfig.mesh_motion 'harmonic' needs a mesh_motion callable "
+                "(every point's displacement from the wall's)"
+            )
         if mesh_motion is not None and not given:
-            raise ValueError("FoamRunner: mesh_motion given, but the case takes none (that needs a "
-                             f"moving_wall patch and CaseConfig.mesh_motion 'harmonic', got {cfg.mesh_motion!r})")
+            raise ValueError(
+                "FoamRunner: mesh_motion given, but the case takes none (that needs a "
+                f"moving_wall patch and CaseConfig.mesh_motion 'harmonic', got {cfg.mesh_motion!r})"
+            )
         self.mesh_motion = mesh_motion
 
     @classmethod
-    def attach(cls, case_dir: str | Path, mesh: HexMesh, config: CaseConfig, timeout: float | None = None,
-               mesh_motion: MeshMotion | None = None) -> FoamRunner:
+    def attach(
+        cls,
+        case_dir: str | Path,
+        mesh: HexMesh,
+        config: CaseConfig,
+        timeout: float | None = None,
+        mesh_motion: MeshMotion | None = None,
+    ) -> FoamRunner:
         """Runner for a case directory written before (e.g. to resume a run); writes nothing.
 
         It starts at t = 0; call :meth:`resume` to continue from a later accepted time.
@@ -244,7 +258,9 @@ class FoamRunner:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"step: dt must be finite and > 0 s, got {dt}")
         if not math.isclose(t_n, self.time, rel_tol=1e-9, abs_tol=1e-6 * dt):
-            raise ValueError(f"step: t_n = {t_n} s is not the accepted time {self.time} s (call accept() first?)")
+            raise ValueError(
+                f"step: t_n = {t_n} s is not the accepted time {self.time} s (call accept() first?)"
+            )
         self._pending = None
         self._clear_after(self.time)
         if self.case.config.moving:
@@ -253,7 +269,9 @@ class FoamRunner:
             raise ValueError("step: wall_displacement given but the case has no moving_wall patch")
         t_end = self.time + dt
         write_control_dict(self.case_dir, self.case.config, self.time_name, t_end, dt)
-        log_path = self.case_dir / layout.LOG_DIR / f"{_log_stem(self.step_index + 1)}_iter{self.iteration:03d}.log"
+        log_path = (
+            self.case_dir / layout.LOG_DIR / f"{_log_stem(self.step_index + 1)}_iter{self.iteration:03d}.log"
+        )
         self._last_log = log_path
         wall_time = self._run(log_path)
         new_name = self._new_time_dir(t_end, log_path)
@@ -305,13 +323,16 @@ class FoamRunner:
         u = np.asarray(self.mesh_motion(d), dtype=float)
         shape = self.case.mesh.points.shape
         if u.shape != shape or not np.all(np.isfinite(u)):
-            raise ValueError(f"step: mesh_motion must return finite displacements of shape {shape}, "
-                             f"got {u.shape}")
+            raise ValueError(
+                f"step: mesh_motion must return finite displacements of shape {shape}, got {u.shape}"
+            )
         # A motion made for another mesh or wall would move the wall elsewhere than asked.
         miss = np.abs(u[self.wall_point_ids] - d).max(initial=0.0)
         if miss > 1e-9 * np.abs(d).max(initial=0.0):
-            raise ValueError(f"step: mesh_motion moves the wall points {miss:.3g} m away from "
-                             "the wall displacement asked for")
+            raise ValueError(
+                f"step: mesh_motion moves the wall points {miss:.3g} m away from "
+                "the wall displacement asked for"
+            )
         return u
 
     def _write_wall_displacement(self, d: np.ndarray, t_end: float) -> None:
@@ -320,15 +341,24 @@ class FoamRunner:
         if self.mesh_motion is not None:
             # The motion solver's reference points are the target mesh; it moves nothing.
             target = self.case.mesh.points + self._moved(d)
-            _check_cells(target, self.case.mesh.cells,
-                         f"in the mesh for t = {t_end:.15g} (OpenFOAM not run)", self.case_dir, None)
+            _check_cells(
+                target,
+                self.case.mesh.cells,
+                f"in the mesh for t = {t_end:.15g} (OpenFOAM not run)",
+                self.case_dir,
+                None,
+            )
             folder = self.case_dir / self.time_name / "polyMesh"
             folder.mkdir(exist_ok=True)
-            header = FoamHeader("vectorField", "points0", f"{self.time_name}/polyMesh",
-                                self.case.config.write_format)
+            header = FoamHeader(
+                "vectorField", "points0", f"{self.time_name}/polyMesh", self.case.config.write_format
+            )
             write_foam(folder / "points0", header, target)
             d = np.zeros_like(d)
-        f.body["boundaryField"][self.case.wall_patch] = {"type": "fixedValue", "value": d[self.case.wall_to_foam]}
+        f.body["boundaryField"][self.case.wall_patch] = {
+            "type": "fixedValue",
+            "value": d[self.case.wall_to_foam],
+        }
         write_field(self.case_dir, self.time_name, layout.POINT_DISPLACEMENT, self.case.config, f.body)
 
     def _clear_after(self, t: float) -> None:
@@ -351,23 +381,32 @@ class FoamRunner:
             try:
                 proc = subprocess.run(
                     [layout.SOLVER, "-case", str(self.case_dir)],
-                    stdout=out, stderr=subprocess.STDOUT, env=env, timeout=self.timeout, check=False,
+                    stdout=out,
+                    stderr=subprocess.STDOUT,
+                    env=env,
+                    timeout=self.timeout,
+                    check=False,
                 )
             except subprocess.TimeoutExpired as err:
-                raise FoamFatalError(f"{layout.SOLVER} timed out after {self.timeout} s", self.case_dir, log_path) from err
+                raise FoamFatalError(
+                    f"{layout.SOLVER} timed out after {self.timeout} s", self.case_dir, log_path
+                ) from err
         wall_time = _time.perf_counter() - t0
         text = log_path.read_text(errors="replace")
         cfg = self.case.config
-        check_log(text, proc.returncode, cfg.max_iterations, self.case_dir, log_path,
-                  cfg.stall_residual)
+        check_log(text, proc.returncode, cfg.max_iterations, self.case_dir, log_path, cfg.stall_residual)
         log.debug("%s ran in %.3f s", log_path.name, wall_time)
         return wall_time
 
     def _new_time_dir(self, t_end: float, log_path: Path) -> str:
         times = _time_dirs(self.case_dir)
-        later = [n for n, v in times.items() if v > self.time and not math.isclose(v, self.time, rel_tol=1e-12)]
+        later = [
+            n for n, v in times.items() if v > self.time and not math.isclose(v, self.time, rel_tol=1e-12)
+        ]
         if len(later) != 1 or not math.isclose(times[later[0]], t_end, rel_tol=1e-9):
-            raise StepNotRunError(f"expected one new time directory at t = {t_end!r} s, found {later}", self.case_dir, log_path)
+            raise StepNotRunError(
+                f"expected one new time directory at t = {t_end!r} s, found {later}", self.case_dir, log_path
+            )
         return later[0]
 
     def _read(self, path: Path, log_path: Path) -> dict:
@@ -426,7 +465,9 @@ class FoamRunner:
                 raise MissingOutputError(f"{key} is not finite at t = {name}", self.case_dir, log_path)
         return result
 
-    def _raw_surface(self, name: str, field: str, centres: np.ndarray, areas: np.ndarray, log_path: Path) -> np.ndarray:
+    def _raw_surface(
+        self, name: str, field: str, centres: np.ndarray, areas: np.ndarray, log_path: Path
+    ) -> np.ndarray:
         """Face values of ``field`` on the wall from the ``surfaces`` raw output, checked by position."""
         folder = self.case_dir / "postProcessing" / layout.SURFACES_FO
         times = [d for d in folder.iterdir() if _is_time(d.name, float(name))] if folder.is_dir() else []
@@ -435,11 +476,15 @@ class FoamRunner:
             raise MissingOutputError(f"missing surface output {path}", self.case_dir, log_path)
         data = np.loadtxt(path, comments="#", ndmin=2)
         if data.shape[0] != len(centres):
-            raise MissingOutputError(f"{path}: {data.shape[0]} rows for {len(centres)} wall faces", self.case_dir, log_path)
+            raise MissingOutputError(
+                f"{path}: {data.shape[0]} rows for {len(centres)} wall faces", self.case_dir, log_path
+            )
         # The raw writer follows the patch face order; check it, since we rely on it.
         tol = 1e-6 * np.sqrt(areas.max())
         if np.max(np.abs(data[:, :3] - centres)) > tol:
-            raise MissingOutputError(f"{path}: face centres do not follow the wall face order", self.case_dir, log_path)
+            raise MissingOutputError(
+                f"{path}: face centres do not follow the wall face order", self.case_dir, log_path
+            )
         values = data[:, 3:]
         return values[:, 0] if values.shape[1] == 1 else values
 

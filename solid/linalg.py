@@ -128,8 +128,13 @@ class DofPattern:
         self.fd = _Block(_sorted_unique(kfd[kfd >= 0]), self.nf, self.nd)
         self.element_scatter = self.scatter_for(edofs, kff, kfd)
         self._cache: dict[int, _Scatter] = {}
-        log.info("DofPattern: %d free, %d prescribed dofs, nnz(K_ff)=%d, %.2f s",
-                 self.nf, self.nd, self.ff.nnz, time.perf_counter() - t0)
+        log.info(
+            "DofPattern: %d free, %d prescribed dofs, nnz(K_ff)=%d, %.2f s",
+            self.nf,
+            self.nd,
+            self.ff.nnz,
+            time.perf_counter() - t0,
+        )
 
     def _keys(self, dofs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = dofs.shape[1]
@@ -149,8 +154,9 @@ class DofPattern:
             kff, kfd = self._keys(dofs)
         sel_ff = np.flatnonzero(kff >= 0)
         sel_fd = np.flatnonzero(kfd >= 0)
-        return _Scatter(sel_ff, self.ff.locate(kff[sel_ff]), sel_fd, self.fd.locate(kfd[sel_fd]),
-                        self.ff.nnz, self.fd.nnz)
+        return _Scatter(
+            sel_ff, self.ff.locate(kff[sel_ff]), sel_fd, self.fd.locate(kfd[sel_fd]), self.ff.nnz, self.fd.nnz
+        )
 
     def cached_scatter(self, key: object, dofs: np.ndarray) -> _Scatter:
         """Scatter map cached under ``id(key)`` (e.g. a facet set)."""

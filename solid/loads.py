@@ -21,8 +21,10 @@ _QUAD_XI = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
 _GP2 = np.array([[a, b] for b in (-_G, _G) for a in (-_G, _G)])
 QN = np.prod(1 + _GP2[:, None, :] * _QUAD_XI[None], axis=2) / 4  # (4g, 4a)
 QdN = np.stack(
-    [_QUAD_XI[None, :, 0] * (1 + _GP2[:, None, 1] * _QUAD_XI[None, :, 1]) / 4,
-     _QUAD_XI[None, :, 1] * (1 + _GP2[:, None, 0] * _QUAD_XI[None, :, 0]) / 4],
+    [
+        _QUAD_XI[None, :, 0] * (1 + _GP2[:, None, 1] * _QUAD_XI[None, :, 1]) / 4,
+        _QUAD_XI[None, :, 1] * (1 + _GP2[:, None, 0] * _QUAD_XI[None, :, 0]) / 4,
+    ],
     axis=2,
 )  # (4g, 4a, 2)
 
@@ -160,8 +162,9 @@ class FollowerPressure:
             return f, None
         # d n / d x_b = dN_b/dxi (-skew(x_eta)) + dN_b/deta skew(x_xi)
         Wxi, Weta = _skew(t[:, :, 0]), _skew(t[:, :, 1])
-        dn = (np.einsum("gb,kgij->kgibj", QdN[:, :, 0], -Weta) +
-              np.einsum("gb,kgij->kgibj", QdN[:, :, 1], Wxi))  # (K, g, 3i, 4b, 3j)
+        dn = np.einsum("gb,kgij->kgibj", QdN[:, :, 0], -Weta) + np.einsum(
+            "gb,kgij->kgibj", QdN[:, :, 1], Wxi
+        )  # (K, g, 3i, 4b, 3j)
         K = np.einsum("kg,ga,kgibj->kaibj", pg, QN, dn)
         return f, K.reshape(-1, 12, 12)
 

@@ -32,8 +32,17 @@ from .materials import (
     inv3,
 )
 
-__all__ = ["SolidModel", "KernelResult", "HEX_FACES", "GAUSS_HEX", "hex_shape", "hex_jacobians",
-           "hex_gradients", "hex_volumes", "node_dofs"]
+__all__ = [
+    "SolidModel",
+    "KernelResult",
+    "HEX_FACES",
+    "GAUSS_HEX",
+    "hex_shape",
+    "hex_jacobians",
+    "hex_gradients",
+    "hex_volumes",
+    "node_dofs",
+]
 
 log = logging.getLogger(__name__)
 
@@ -43,9 +52,7 @@ HEX_NODES = np.array(
     dtype=float,
 )
 #: The six faces of a VTK hexahedron, each ordered so that the right-hand normal points outward.
-HEX_FACES = np.array(
-    [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
-)
+HEX_FACES = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
 _G = 1.0 / np.sqrt(3.0)
 #: The 2x2x2 Gauss points on [-1, 1]^3 (all weights 1), first coordinate fastest.
 GAUSS_HEX = np.array([[a, b, c] for c in (-_G, _G) for b in (-_G, _G) for a in (-_G, _G)])
@@ -206,14 +213,19 @@ class SolidModel:
         self.V0 = self.w.sum(axis=1)
         self.regions = [np.flatnonzero(self.element_region == r) for r in range(nreg)]
         self._Ke = None
-        log.info("SolidModel: %d nodes, %d hexes, %d regions, mean dilatation %s",
-                 self.n_nodes, self.n_elements, nreg, self.mean_dilatation)
+        log.info(
+            "SolidModel: %d nodes, %d hexes, %d regions, mean dilatation %s",
+            self.n_nodes,
+            self.n_elements,
+            nreg,
+            self.mean_dilatation,
+        )
 
     # ------------------------------------------------------------------ kernel
     def _batches(self):
         for r, idx in enumerate(self.regions):
             for s in range(0, len(idx), self.chunk):
-                yield r, idx[s:s + self.chunk]
+                yield r, idx[s : s + self.chunk]
 
     def deformation_gradient(self, u: np.ndarray, elems: np.ndarray | slice = slice(None)) -> np.ndarray:
         """F at the Gauss points of ``elems``: (m, 8, 3, 3)."""
@@ -290,7 +302,9 @@ class SolidModel:
             Bw = (B * w[:, :, None, None]).reshape(m, 48, 24)
             K = np.matmul(Bw.transpose(0, 2, 1), DB.reshape(m, 48, 24))
             SdN = (dN @ S) * w[:, :, None, None]  # (m, g, a, J)
-            Gab = np.matmul(SdN.transpose(0, 2, 1, 3).reshape(m, 8, 24), dN.transpose(0, 1, 3, 2).reshape(m, 24, 8))
+            Gab = np.matmul(
+                SdN.transpose(0, 2, 1, 3).reshape(m, 8, 24), dN.transpose(0, 1, 3, 2).reshape(m, 24, 8)
+            )
             Kv = K.reshape(m, 8, 3, 8, 3)
             for i in range(3):
                 Kv[:, :, i, :, i] += Gab
@@ -324,7 +338,9 @@ class SolidModel:
         for r, e in self._batches():
             F, J, _, w, _ = self._element_state(r, e, u)
             theta = (w * J).sum(axis=1) / self.V0[e]
-            d = out.setdefault(r, {"min_J": np.inf, "max_J": -np.inf, "min_theta": np.inf, "max_theta": -np.inf})
+            d = out.setdefault(
+                r, {"min_J": np.inf, "max_J": -np.inf, "min_theta": np.inf, "max_theta": -np.inf}
+            )
             d["min_J"] = min(d["min_J"], float(J.min()))
             d["max_J"] = max(d["max_J"], float(J.max()))
             d["min_theta"] = min(d["min_theta"], float(theta.min()))

@@ -19,8 +19,19 @@ def structured_hexes(nx: int, ny: int, nz: int) -> np.ndarray:
     def n(a, b, c):
         return a + (nx + 1) * (b + (ny + 1) * c)
 
-    return np.stack([n(i, j, k), n(i + 1, j, k), n(i + 1, j + 1, k), n(i, j + 1, k),
-                     n(i, j, k + 1), n(i + 1, j, k + 1), n(i + 1, j + 1, k + 1), n(i, j + 1, k + 1)], axis=1)
+    return np.stack(
+        [
+            n(i, j, k),
+            n(i + 1, j, k),
+            n(i + 1, j + 1, k),
+            n(i, j + 1, k),
+            n(i, j, k + 1),
+            n(i + 1, j, k + 1),
+            n(i + 1, j + 1, k + 1),
+            n(i, j + 1, k + 1),
+        ],
+        axis=1,
+    )
 
 
 def _grid_points(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray) -> np.ndarray:
@@ -34,7 +45,9 @@ def box_mesh(lx: float, ly: float, lz: float, nx: int, ny: int, nz: int) -> tupl
     return pts, structured_hexes(nx, ny, nz)
 
 
-def quarter_annulus_mesh(a: float, b: float, lz: float, nr: int, nt: int, nz: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def quarter_annulus_mesh(
+    a: float, b: float, lz: float, nr: int, nt: int, nz: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
     """Quarter annulus a <= r <= b, 0 <= angle <= pi/2, 0 <= z <= lz: (points, hexes).
 
     Index i runs in r, j in angle (counter-clockwise from +x), k in z.
@@ -55,7 +68,9 @@ def boundary_quads(hexes: np.ndarray) -> np.ndarray:
     return faces[cnt[inv.ravel()] == 1]
 
 
-def select_quads(points: np.ndarray, quads: np.ndarray, predicate: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+def select_quads(
+    points: np.ndarray, quads: np.ndarray, predicate: Callable[[np.ndarray], np.ndarray]
+) -> np.ndarray:
     """Quads all of whose nodes satisfy ``predicate(xyz) -> bool array``."""
     ok = predicate(points[quads.ravel()]).reshape(quads.shape)
     return quads[ok.all(axis=1)]

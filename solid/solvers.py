@@ -97,10 +97,18 @@ class NewtonOptions:
             ("refactor_ratio", self.refactor_ratio, 0 < self.refactor_ratio < 1, "0 < ratio < 1"),
             ("increments", self.increments, self.increments >= 1, ">= 1"),
             ("max_cuts", self.max_cuts, self.max_cuts >= 0, ">= 0"),
-            ("follower_stiffness", self.follower_stiffness,
-             self.follower_stiffness in ("symmetric", "full", "none"), "'symmetric', 'full', 'none'"),
-            ("linear_solver", self.linear_solver, self.linear_solver in ("auto", "pardiso", "scipy"),
-             "'auto', 'pardiso', 'scipy'"),
+            (
+                "follower_stiffness",
+                self.follower_stiffness,
+                self.follower_stiffness in ("symmetric", "full", "none"),
+                "'symmetric', 'full', 'none'",
+            ),
+            (
+                "linear_solver",
+                self.linear_solver,
+                self.linear_solver in ("auto", "pardiso", "scipy"),
+                "'auto', 'pardiso', 'scipy'",
+            ),
         ]
         for name, value, ok, valid in checks:
             if not ok:
@@ -120,7 +128,9 @@ class DynamicOptions:
 
     def __post_init__(self) -> None:
         if self.method not in ("newmark", "generalized_alpha"):
-            raise ValueError(f"DynamicOptions.method = {self.method!r}; valid: 'newmark', 'generalized_alpha'")
+            raise ValueError(
+                f"DynamicOptions.method = {self.method!r}; valid: 'newmark', 'generalized_alpha'"
+            )
         if not 0.0 <= self.rho_inf <= 1.0:
             raise ValueError(f"DynamicOptions.rho_inf = {self.rho_inf!r}; valid: 0 <= rho_inf <= 1")
 
@@ -182,8 +192,9 @@ class _Engine:
     def __init__(self, model: SolidModel, fixed_dofs: np.ndarray, options: NewtonOptions) -> None:
         self.model = model
         self.options = options
-        self.pattern = DofPattern(model.edofs, model.ndof, np.asarray(fixed_dofs),
-                                  symmetric=options.follower_stiffness != "full")
+        self.pattern = DofPattern(
+            model.edofs, model.ndof, np.asarray(fixed_dofs), symmetric=options.follower_stiffness != "full"
+        )
         self.lin = LinearSolver(symmetric=self.pattern.symmetric, backend=options.linear_solver)
         self._factor_tag: object = None  # identifies what the stored factor belongs to
         self._fd_matrix: sp.csr_matrix | None = None
@@ -196,8 +207,9 @@ class _Engine:
     def free(self) -> np.ndarray:
         return self.pattern.free
 
-    def assemble(self, u_eval: np.ndarray, combo: LoadCombo, tangent: bool, info: SolveInfo,
-                 k_coef: float = 1.0) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, bool, float]:
+    def assemble(
+        self, u_eval: np.ndarray, combo: LoadCombo, tangent: bool, info: SolveInfo, k_coef: float = 1.0
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, bool, float]:
         """``f_int - f_ext`` at ``u_eval`` and ``k_coef * (K_int + K_load)`` block data."""
         t0 = time.perf_counter()
         m = self.model
@@ -234,8 +246,14 @@ class _Engine:
         info.t_factorization += self.lin.t_factor - t0
         info.n_factorizations += self.lin.n_factor - n0
 
-    def newton(self, u0: np.ndarray, uD: np.ndarray, system: Callable[[np.ndarray, bool], _Sys],
-               info: SolveInfo, tag: object) -> tuple[bool, np.ndarray]:
+    def newton(
+        self,
+        u0: np.ndarray,
+        uD: np.ndarray,
+        system: Callable[[np.ndarray, bool], _Sys],
+        info: SolveInfo,
+        tag: object,
+    ) -> tuple[bool, np.ndarray]:
         """Newton iteration from ``u0`` (flat) to equilibrium with ``u[fixed] = uD``.
 
         ``tag`` identifies the tangent's meaning (e.g. the time step); a stored
@@ -280,8 +298,12 @@ class _Engine:
                 trial = system(u + alpha * du, alpha == 1.0 and not modified)
                 if trial.valid:
                     rt = float(np.linalg.norm(trial.r[free]))
-                    if (not o.line_search or np.any(dD) or rt <= (1 - 1e-4 * alpha) * res
-                            or rt <= o.rtol * trial.scale + o.atol):
+                    if (
+                        not o.line_search
+                        or np.any(dD)
+                        or rt <= (1 - 1e-4 * alpha) * res
+                        or rt <= o.rtol * trial.scale + o.atol
+                    ):
                         accepted = trial
                         break
                 if not o.line_search and trial.valid:
@@ -315,7 +337,9 @@ class StaticSolver:
     options : NewtonOptions
     """
 
-    def __init__(self, model: SolidModel, fixed_dofs: np.ndarray, options: NewtonOptions = NewtonOptions()) -> None:
+    def __init__(
+        self, model: SolidModel, fixed_dofs: np.ndarray, options: NewtonOptions = NewtonOptions()
+    ) -> None:
         self.model = model
         self.options = options
         self.engine = _Engine(model, fixed_dofs, options)
@@ -370,8 +394,10 @@ class StaticSolver:
             info.cuts += 1
             if info.cuts > o.max_cuts:
                 info.converged = False
-                info.message = (f"no convergence after {o.max_cuts} cuts; reached load factor {done:.4g} "
-                                f"(residuals of last attempt: {info.residuals[-1][-3:]})")
+                info.message = (
+                    f"no convergence after {o.max_cuts} cuts; reached load factor {done:.4g} "
+                    f"(residuals of last attempt: {info.residuals[-1][-3:]})"
+                )
                 break
             ds *= 0.5
             log.info("static increment cut to %.4g (load factor %.4g)", ds, done)
@@ -401,8 +427,13 @@ class DynamicSolver:
     scheme : DynamicOptions
     """
 
-    def __init__(self, model: SolidModel, fixed_dofs: np.ndarray, options: NewtonOptions = NewtonOptions(),
-                 scheme: DynamicOptions = DynamicOptions()) -> None:
+    def __init__(
+        self,
+        model: SolidModel,
+        fixed_dofs: np.ndarray,
+        options: NewtonOptions = NewtonOptions(),
+        scheme: DynamicOptions = DynamicOptions(),
+    ) -> None:
         self.model = model
         self.options = options
         self.scheme = scheme
@@ -494,7 +525,9 @@ class DynamicSolver:
         info.increments += 1
         if ok:
             v1, a1 = self._kinematics(u1, un, vn, an, dt)
-            return state.replace(u=u1.reshape(-1, 3), v=v1.reshape(-1, 3), a=a1.reshape(-1, 3), t=state.t + dt)
+            return state.replace(
+                u=u1.reshape(-1, 3), v=v1.reshape(-1, 3), a=a1.reshape(-1, 3), t=state.t + dt
+            )
         info.cuts += 1
         if depth >= self.options.max_cuts:
             return None

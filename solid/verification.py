@@ -54,9 +54,14 @@ def confined_compression_reference(material: Material, stretch: float) -> tuple[
     return lam * Syy, Sxx
 
 
-def confined_compression(material: Material, strain: float = 0.03, n: int = 2, size: float = 1e-3,
-                         mean_dilatation: bool | None = None,
-                         options: NewtonOptions = NewtonOptions()) -> dict:
+def confined_compression(
+    material: Material,
+    strain: float = 0.03,
+    n: int = 2,
+    size: float = 1e-3,
+    mean_dilatation: bool | None = None,
+    options: NewtonOptions = NewtonOptions(),
+) -> dict:
     """Uniaxial-strain compression of a cube (side ``size``, m) by ``strain``: all faces on rollers,
     top face moved by ``-strain * size`` in y. Returns measured and closed-form P_yy, P_xx (Pa)."""
     P, H = box_mesh(size, size, size, n, n, n)
@@ -90,9 +95,16 @@ class CylinderResult:
     inner: FacetSet
 
 
-def lame_cylinder(material: Material, nr: int, a: float = 1e-3, b: float = 2e-3, pressure: float | None = None,
-                  mean_dilatation: bool | None = None, follower: bool = True,
-                  options: NewtonOptions = NewtonOptions()) -> CylinderResult:
+def lame_cylinder(
+    material: Material,
+    nr: int,
+    a: float = 1e-3,
+    b: float = 2e-3,
+    pressure: float | None = None,
+    mean_dilatation: bool | None = None,
+    follower: bool = True,
+    options: NewtonOptions = NewtonOptions(),
+) -> CylinderResult:
     """Plane-strain thick cylinder (quarter annulus, nr x 2nr hexes, one layer with w = 0) under
     internal pressure; u_r(a) vs Lame: ``u_r = (1+nu) p a^2 / (E (b^2 - a^2)) ((1-2nu) r + b^2/r)``.
 
@@ -105,7 +117,9 @@ def lame_cylinder(material: Material, nr: int, a: float = 1e-3, b: float = 2e-3,
     p = 1e-4 * G if pressure is None else pressure
     P, H = quarter_annulus_mesh(a, b, (b - a) / nr, nr, 2 * nr, 1)
     model = SolidModel(P, H, np.zeros(len(H), int), [material], mean_dilatation=mean_dilatation)
-    fixed = np.unique(np.concatenate([node_dofs(np.arange(len(P)), [2]), face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0)]))
+    fixed = np.unique(
+        np.concatenate([node_dofs(np.arange(len(P)), [2]), face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0)])
+    )
     r = np.hypot(P[:, 0], P[:, 1])
     quads = select_quads(P, boundary_quads(H), lambda X: np.abs(np.hypot(X[:, 0], X[:, 1]) - a) < 1e-9 * a)
     inner = FacetSet.from_quads(model, quads)
@@ -127,9 +141,16 @@ def lame_cylinder(material: Material, nr: int, a: float = 1e-3, b: float = 2e-3,
     return CylinderResult(float(np.abs(ur / ua - 1).max()), ua, info, model, state, inner)
 
 
-def vibrating_bar(n: int = 40, length: float = 1.0, E: float = 1e6, rho: float = 1000.0, periods: float = 1.25,
-                  steps_per_period: int = 200, scheme: DynamicOptions = DynamicOptions(),
-                  options: NewtonOptions = NewtonOptions()) -> dict:
+def vibrating_bar(
+    n: int = 40,
+    length: float = 1.0,
+    E: float = 1e6,
+    rho: float = 1000.0,
+    periods: float = 1.25,
+    steps_per_period: int = 200,
+    scheme: DynamicOptions = DynamicOptions(),
+    options: NewtonOptions = NewtonOptions(),
+) -> dict:
     """Axial vibration of a fixed-free bar (SVK, nu = 0, lateral dofs fixed) released from the first
     mode shape ``u = U0 sin(pi x / 2L)`` with U0 = 1e-5 L. Period from the tip's zero crossings vs
     ``T = 4 L / sqrt(E / rho)``."""

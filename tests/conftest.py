@@ -11,7 +11,6 @@ import pytest
 
 from foam_case import layout
 
-
 #: The OpenFOAM binaries the tests run (the solver and two utilities).
 BINARIES = (layout.SOLVER, "checkMesh", "blockMesh")
 

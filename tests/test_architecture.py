@@ -69,7 +69,7 @@ def test_the_import_graph_has_no_cycle():
             if dep.endswith("__main__"):
                 continue
             if state.get(dep) == 1:
-                cycle = stack[stack.index(dep):] + [dep] if dep in stack else [node, dep]
+                cycle = stack[stack.index(dep) :] + [dep] if dep in stack else [node, dep]
                 pytest.fail("import cycle: " + " -> ".join(cycle))
             if dep not in state:
                 visit(dep, stack + [dep])

@@ -11,10 +11,29 @@ from orchestrator.workflows.cli import main
 def test_case_writes_a_runnable_directory(tmp_path, capsys):
     """macfsi case: resolved scene, OpenFOAM case, meshes as VTU and an executable run.sh."""
     out = tmp_path / "case"
-    assert main(["case", "cases/default.toml", "--out", str(out), "--set", "numerics.mesh=draft",
-                 "--set", "fluid.mu=2.0"]) == 0
-    for rel in ("scene.toml", "fluid/system/controlDict", "fluid/constant/polyMesh/boundary",
-                "fluid/case.foam", "solid_mesh.vtu", "fluid_mesh.vtu"):
+    assert (
+        main(
+            [
+                "case",
+                "cases/default.toml",
+                "--out",
+                str(out),
+                "--set",
+                "numerics.mesh=draft",
+                "--set",
+                "fluid.mu=2.0",
+            ]
+        )
+        == 0
+    )
+    for rel in (
+        "scene.toml",
+        "fluid/system/controlDict",
+        "fluid/constant/polyMesh/boundary",
+        "fluid/case.foam",
+        "solid_mesh.vtu",
+        "fluid_mesh.vtu",
+    ):
         assert (out / rel).exists(), rel
     assert os.access(out / "run.sh", os.X_OK)
     assert "mu = 2.0" in (out / "scene.toml").read_text()
@@ -44,11 +63,13 @@ def one_line_error(capsys) -> str:
 
 
 def out_commands(out):
-    return {"mesh": ["mesh", "cases/default.toml", "--out", out],
-            "case": ["case", "cases/default.toml", "--out", out],
-            "solid": ["solid", "cases/default.toml", "--out", out],
-            "run": ["run", "cases/default.toml", "--out", out],
-            "sweep": ["sweep", "cases/sweep_example.toml", "--out", out]}
+    return {
+        "mesh": ["mesh", "cases/default.toml", "--out", out],
+        "case": ["case", "cases/default.toml", "--out", out],
+        "solid": ["solid", "cases/default.toml", "--out", out],
+        "run": ["run", "cases/default.toml", "--out", out],
+        "sweep": ["sweep", "cases/sweep_example.toml", "--out", out],
+    }
 
 
 @pytest.mark.parametrize("command", ["mesh", "case", "solid", "run", "sweep"])
@@ -62,8 +83,11 @@ def test_unwritable_out_is_one_line_naming_the_path(tmp_path, capsys, command, k
     assert main(out_commands(out)[command]) == 2
     line = one_line_error(capsys)
     assert f"--out {out}" in line
-    assert {"proc": "cannot write in /proc", "file": "is an existing file",
-            "under_file": f"is under {afile}, which is an existing file"}[kind] in line
+    assert {
+        "proc": "cannot write in /proc",
+        "file": "is an existing file",
+        "under_file": f"is under {afile}, which is an existing file",
+    }[kind] in line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
 
 
@@ -94,12 +118,28 @@ def test_run_of_an_infeasible_amplitude_is_refused_naming_it(tmp_path, capsys):
     """A/H = -0.4 is inside the key's range but past where the dry section closes
     (draft: A/H = -0.02457): an invalid scene naming both, and no run directory."""
     out = tmp_path / "run"
-    assert main(["run", "cases/default.toml", "--out", str(out), "--set", "numerics.mesh=draft",
-                 "--set", "loading.amplitude_ratio=-0.4", "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "run",
+                "cases/default.toml",
+                "--out",
+                str(out),
+                "--set",
+                "numerics.mesh=draft",
+                "--set",
+                "loading.amplitude_ratio=-0.4",
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     line = one_line_error(capsys)
-    assert line.startswith("macfsi: invalid scene: loading.amplitude_ratio = -0.4: the dry "
-                           "cross-section (draft mesh) closes its cavity side walls to 95 % at "
-                           "A/H = -0.02457")
+    assert line.startswith(
+        "macfsi: invalid scene: loading.amplitude_ratio = -0.4: the dry "
+        "cross-section (draft mesh) closes its cavity side walls to 95 % at "
+        "A/H = -0.02457"
+    )
     assert not out.exists()
 
 
@@ -111,7 +151,20 @@ def test_a_participant_failure_is_a_run_failure_with_exit_1(tmp_path, capsys, mo
         raise SolidFailed("section solve at v = -0.0008 m: no convergence after 4 cuts")
 
     monkeypatch.setattr("orchestrator.models.slice.run_slice", broken)
-    assert main(["run", "cases/default.toml", "--out", str(tmp_path / "run"), "--quiet",
-                 "--set", "numerics.mesh=draft", "--set", "numerics.fidelity=slice"]) == 1
-    assert ("macfsi: run failed: SolidFailed: section solve at v = -0.0008 m"
-            in capsys.readouterr().err)
+    assert (
+        main(
+            [
+                "run",
+                "cases/default.toml",
+                "--out",
+                str(tmp_path / "run"),
+                "--quiet",
+                "--set",
+                "numerics.mesh=draft",
+                "--set",
+                "numerics.fidelity=slice",
+            ]
+        )
+        == 1
+    )
+    assert "macfsi: run failed: SolidFailed: section solve at v = -0.0008 m" in capsys.readouterr().err

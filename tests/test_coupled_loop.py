@@ -77,12 +77,15 @@ def test_a_killed_run_resumes_to_the_uninterrupted_history(straight, tmp_path):
     older one, so the steps agree to the Newton tolerance, measured 1.2e-8 relative in
     the top stress: checked to 1e-7."""
     s, ref, _ = straight
-    code = ("import sys; from orchestrator.problem.scene import load_scene; "
-            "from orchestrator.models.squeeze_film import squeeze_film_run; "
-            f"s = load_scene({str(ROOT / 'cases' / 'default.toml')!r}, {BASE + ['numerics.cycles=1.5']!r}); "
-            f"squeeze_film_run(s, {str(tmp_path)!r}).run(progress=False)")
-    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT,
-                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    code = (
+        "import sys; from orchestrator.problem.scene import load_scene; "
+        "from orchestrator.models.squeeze_film import squeeze_film_run; "
+        f"s = load_scene({str(ROOT / 'cases' / 'default.toml')!r}, {BASE + ['numerics.cycles=1.5']!r}); "
+        f"squeeze_film_run(s, {str(tmp_path)!r}).run(progress=False)"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}
+    )
     history = tmp_path / "history.csv"
     deadline = time.monotonic() + 300
     rows = 0
@@ -137,7 +140,7 @@ def test_an_iterate_the_fluid_cannot_run_is_halved_back_and_the_step_converges(s
     assert result.summary["status"] == "finished"
     assert (1, 2) in seen  # the halved iterate was evaluated after the refusal
     a, b = read_history(straight[1] / "history.csv"), read_history(tmp_path / "history.csv")
-    np.testing.assert_allclose(b["stress_avg"][1:], a["stress_avg"][1:len(b["step"])], rtol=1e-3)
+    np.testing.assert_allclose(b["stress_avg"][1:], a["stress_avg"][1 : len(b["step"])], rtol=1e-3)
 
 
 class _FailingSolid(CellSolid):
@@ -189,8 +192,11 @@ def test_closing_side_walls_stop_as_closed_before_the_fluid_sees_the_limit(tmp_p
         return fluid_step(t_n, dt, wall)
 
     run.fluid.step = watched
-    with pytest.raises(RunFailed, match=r"cavity side walls at the exit \(z = 10 mm, y = 0 mm\) "
-                                        r"reach 95 % closure at omega t = 2\.356 rad \(step 3"):
+    with pytest.raises(
+        RunFailed,
+        match=r"cavity side walls at the exit \(z = 10 mm, y = 0 mm\) "
+        r"reach 95 % closure at omega t = 2\.356 rad \(step 3",
+    ):
         run.run(progress=False)
     assert max(sent) < CLOSURE_LIMIT
     out = summary(tmp_path)
@@ -199,7 +205,6 @@ def test_closing_side_walls_stop_as_closed_before_the_fluid_sees_the_limit(tmp_p
     assert at["stage"] == "coupling" and at["step"] == 3
     assert at["z"] == pytest.approx(s.geometry.tube_half_length)
     assert out["closure_max"] < CLOSURE_LIMIT and out["steps"] == 2
-
 
 
 def test_the_predictor_drops_its_order_rather_than_extrapolate_past_the_limit(tmp_path):

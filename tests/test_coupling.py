@@ -9,8 +9,14 @@ dilemma) and only the accelerations can converge.
 import numpy as np
 import pytest
 
-from orchestrator.coupling import (CouplingDivergence, CouplingOptions, Evaluation, make_accelerator,
-                                   predict, solve_step)
+from orchestrator.coupling import (
+    CouplingDivergence,
+    CouplingOptions,
+    Evaluation,
+    make_accelerator,
+    predict,
+    solve_step,
+)
 from orchestrator.coupling.accelerators import qr2_filter
 
 N = 12
@@ -74,8 +80,9 @@ def test_aitken_solves_a_scalar_dominated_problem():
 def test_all_methods_agree_on_a_contractive_nonlinear_problem():
     """Each method converges to the same fixed point within its tolerance."""
     H = lambda x: 0.5 * np.cos(x) - 0.3 * x
-    sols = [run(m, H, np.zeros(N), tolerance=1e-9, relaxation=0.7).x
-            for m in ("constant", "aitken", "iqn-ils")]
+    sols = [
+        run(m, H, np.zeros(N), tolerance=1e-9, relaxation=0.7).x for m in ("constant", "aitken", "iqn-ils")
+    ]
     for s in sols[1:]:
         np.testing.assert_allclose(s, sols[0], rtol=1e-7)
 
@@ -155,12 +162,14 @@ def test_predictor_is_exact_for_polynomials_of_its_order(order):
 def test_options_are_checked_with_one_line_errors_naming_the_key_and_range():
     from orchestrator.problem.fields import SceneError
 
-    cases = [(dict(method="newton"), "coupling.method = 'newton' is not one of constant, aitken"),
-             (dict(relaxation=1.5), r"coupling.relaxation = 1.5 is outside the valid range \(0, 1\]"),
-             (dict(predictor_order=3), r"coupling.predictor_order = 3 .*\[0, 2\]"),
-             (dict(filter_limit=1.0), r"coupling.filter_limit = 1.0 is outside .*\(0, 1\)"),
-             (dict(convergence="absolute"), "coupling.absolute_tolerance = 0 must be > 0"),
-             (dict(converge_on="pressure"), "coupling.converge_on = 'pressure' is not one of")]
+    cases = [
+        (dict(method="newton"), "coupling.method = 'newton' is not one of constant, aitken"),
+        (dict(relaxation=1.5), r"coupling.relaxation = 1.5 is outside the valid range \(0, 1\]"),
+        (dict(predictor_order=3), r"coupling.predictor_order = 3 .*\[0, 2\]"),
+        (dict(filter_limit=1.0), r"coupling.filter_limit = 1.0 is outside .*\(0, 1\)"),
+        (dict(convergence="absolute"), "coupling.absolute_tolerance = 0 must be > 0"),
+        (dict(converge_on="pressure"), "coupling.converge_on = 'pressure' is not one of"),
+    ]
     for kwargs, message in cases:
         with pytest.raises(SceneError, match=message) as err:
             CouplingOptions(**kwargs)
@@ -180,8 +189,9 @@ def test_a_criterion_on_all_quantities_also_waits_for_the_reported_pressure():
     H = _pressure_operator()
     counts = {}
     for on in ("interface", "all"):
-        opts = CouplingOptions(tolerance=1e-10, relaxation=1.0, converge_on=on,
-                               convergence="relative", reuse_steps=0)
+        opts = CouplingOptions(
+            tolerance=1e-10, relaxation=1.0, converge_on=on, convergence="relative", reuse_steps=0
+        )
         res = solve_step(H, np.zeros(3), make_accelerator(opts), opts)
         np.testing.assert_allclose(res.x, 1.0, rtol=1e-12)
         np.testing.assert_allclose(res.quantities["pressure"], 2.0, rtol=1e-12)
@@ -196,8 +206,9 @@ def test_the_absolute_criterion_reads_the_interface_residual_norm():
     H = lambda x: 0.5 * x + 1.0
     its = {}
     for conv in ("absolute", "relative"):
-        opts = CouplingOptions(method="constant", relaxation=1.0, convergence=conv,
-                               tolerance=1e-3, absolute_tolerance=1e-3)
+        opts = CouplingOptions(
+            method="constant", relaxation=1.0, convergence=conv, tolerance=1e-3, absolute_tolerance=1e-3
+        )
         its[conv] = solve_step(H, np.zeros(3), make_accelerator(opts), opts).iterations
     assert its == {"absolute": 12, "relative": 10}
 

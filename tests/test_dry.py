@@ -3,18 +3,30 @@
 import numpy as np
 import pytest
 
-from orchestrator.workflows.cli import main
 from orchestrator.outputs.energy import cycle_energy
 from orchestrator.outputs.history import History
 from orchestrator.problem.scene import load_scene
+from orchestrator.workflows.cli import main
 
 
 @pytest.fixture(scope="module")
 def dry_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("dry")
-    code = main(["solid", "cases/default.toml", "--out", str(out), "--quiet",
-                 "--set", "numerics.steps_per_cycle=8", "--set", "numerics.cycles=1",
-                 "--set", "numerics.vtu_interval=4"])
+    code = main(
+        [
+            "solid",
+            "cases/default.toml",
+            "--out",
+            str(out),
+            "--quiet",
+            "--set",
+            "numerics.steps_per_cycle=8",
+            "--set",
+            "numerics.cycles=1",
+            "--set",
+            "numerics.vtu_interval=4",
+        ]
+    )
     assert code == 0
     return out
 
@@ -23,7 +35,10 @@ def test_writes_history_scene_and_vtu_series(dry_run):
     assert (dry_run / "scene.toml").exists()
     assert (dry_run / "solid.pvd").exists()
     assert sorted(p.name for p in (dry_run / "solid").glob("*.vtu")) == [
-        "step_00000.vtu", "step_00004.vtu", "step_00008.vtu"]
+        "step_00000.vtu",
+        "step_00004.vtu",
+        "step_00008.vtu",
+    ]
     rows = History(dry_run / "history.csv", ["step"], resume=True).rows()
     assert [r["step"] for r in rows] == list(range(9))
 
@@ -44,9 +59,11 @@ def test_compression_squeezes_the_cavity(dry_run):
     """Stress is compressive (< 0) while compressed; cavity volume falls monotonically with
     |strain| over the loading half; the matrix stays nearly incompressible (|J - 1| < 5e-3;
     measured 2e-3)."""
-    h = History(dry_run / "history.csv",
-                ["strain", "stress_avg", "cavity_volume", "j_min_matrix", "j_max_matrix",
-                 "closure_mid"], resume=True).arrays()
+    h = History(
+        dry_run / "history.csv",
+        ["strain", "stress_avg", "cavity_volume", "j_min_matrix", "j_max_matrix", "closure_mid"],
+        resume=True,
+    ).arrays()
     assert np.all(h["stress_avg"][1:-1] < 0)
     loading = slice(0, 5)
     assert np.all(np.diff(h["cavity_volume"][loading]) < 0)

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 _spec = importlib.util.spec_from_file_location(
-    "elastic_tube", Path(__file__).resolve().parents[1] / "bench" / "elastic_tube.py")
+    "elastic_tube", Path(__file__).resolve().parents[1] / "bench" / "elastic_tube.py"
+)
 et = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(et)
 

@@ -44,10 +44,16 @@ def exact_cycle(stress_fn):
     power = lambda t: stress_fn(t) * strain_rate(t)
     grid = np.linspace(0, T, 721)
     p = power(grid)
-    cuts = [0.0] + [brentq(power, a, b, xtol=1e-15) for a, b, pa, pb in
-                    zip(grid[:-1], grid[1:], p[:-1], p[1:]) if pa * pb < 0] + [T]
-    parts = [quad(power, a, b, epsabs=0, epsrel=1e-12, limit=200)[0]
-             for a, b in zip(cuts[:-1], cuts[1:])]
+    cuts = (
+        [0.0]
+        + [
+            brentq(power, a, b, xtol=1e-15)
+            for a, b, pa, pb in zip(grid[:-1], grid[1:], p[:-1], p[1:])
+            if pa * pb < 0
+        ]
+        + [T]
+    )
+    parts = [quad(power, a, b, epsabs=0, epsrel=1e-12, limit=200)[0] for a, b in zip(cuts[:-1], cuts[1:])]
     return sum(parts), sum(x for x in parts if x > 0)
 
 
@@ -94,7 +100,7 @@ def test_kelvin_voigt_loop_area_closed_form():
     """KV loop area = eta * integral of eps_dot^2 = eta pi omega eps0^2 / 4 (per cycle)."""
     eta = 2e4
     w_diss, _ = exact_cycle(kelvin_voigt)
-    assert w_diss == pytest.approx(eta * math.pi * OMEGA * EPS0 ** 2 / 4, rel=1e-10)
+    assert w_diss == pytest.approx(eta * math.pi * OMEGA * EPS0**2 / 4, rel=1e-10)
 
 
 def test_steady_cycle_is_the_last_full_period():

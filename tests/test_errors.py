@@ -13,8 +13,8 @@ import pytest
 
 from orchestrator.coupling.participants import SolidFailed
 from orchestrator.models import feasibility
-from orchestrator.models.feasibility import FeasibilityCheck, InfeasibleScene, dry_ramp
 from orchestrator.models.driver import CLOSURE_LIMIT, RunFailed
+from orchestrator.models.feasibility import FeasibilityCheck, InfeasibleScene, dry_ramp
 from orchestrator.models.slice import CrossSectionModel
 from orchestrator.problem.mesh import build_meshes
 from orchestrator.problem.scene import SceneError, load_scene
@@ -71,8 +71,9 @@ def test_named_amplitude_is_where_the_3d_dry_cell_closes():
     from orchestrator.models.solid_cell import SolidCell
 
     limit = dry_ramp(scene("numerics.mesh=draft"), -0.4).limit_ratio
-    s = scene("numerics.mesh=draft", f"loading.amplitude_ratio={limit!r}",
-              "numerics.steps_per_cycle=4")   # steps 1, 2: v = A/2, A
+    s = scene(
+        "numerics.mesh=draft", f"loading.amplitude_ratio={limit!r}", "numerics.steps_per_cycle=4"
+    )  # steps 1, 2: v = A/2, A
     cell = SolidCell(s, build_meshes(s.geometry, "draft"))
     state = cell.initial_state()
     for k in (1, 2):
@@ -136,8 +137,7 @@ def test_one_ramp_per_section_answers_every_amplitude(monkeypatch):
 def test_run_scene_refuses_an_infeasible_scene_before_any_model_runs(tmp_path, fidelity):
     """At every fidelity, A/H = -0.4 is an InfeasibleScene from run_scene, and the run
     directory is not even created."""
-    s = scene("numerics.mesh=draft", "loading.amplitude_ratio=-0.4",
-              f"numerics.fidelity={fidelity}")
+    s = scene("numerics.mesh=draft", "loading.amplitude_ratio=-0.4", f"numerics.fidelity={fidelity}")
     with pytest.raises(InfeasibleScene, match=r"A/H = -0\.0245"):
         run_scene(s, tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
@@ -146,14 +146,17 @@ def test_run_scene_refuses_an_infeasible_scene_before_any_model_runs(tmp_path, f
 def test_a_sweep_with_an_infeasible_point_is_refused_naming_it(tmp_path):
     """The first infeasible point is named with its grid values, and how many more fail."""
     path = tmp_path / "s.toml"
-    path.write_text(f'base = "{Path(DEFAULT).resolve()}"\n'
-                    '[set]\n"numerics.mesh" = "draft"\n'
-                    '[grid.product]\n"loading.amplitude_ratio" = [-0.01, -0.03, -0.4]\n')
+    path.write_text(
+        f'base = "{Path(DEFAULT).resolve()}"\n'
+        '[set]\n"numerics.mesh" = "draft"\n'
+        '[grid.product]\n"loading.amplitude_ratio" = [-0.01, -0.03, -0.4]\n'
+    )
     with pytest.raises(SweepFileError) as err:
         load_sweep(path)
     text = str(err.value)
-    assert text.startswith("point p0001 (loading.amplitude_ratio=-0.03): "
-                           "loading.amplitude_ratio = -0.03: the dry cross-section")
+    assert text.startswith(
+        "point p0001 (loading.amplitude_ratio=-0.03): loading.amplitude_ratio = -0.03: the dry cross-section"
+    )
     assert "A/H = -0.02457" in text and "(1 more points likewise)" in text
 
 
@@ -169,6 +172,7 @@ def test_a_participant_failure_outside_the_step_loop_is_a_run_failure(tmp_path, 
     """A SolidFailed raised while a model sets up (not mapped to a status by its driver)
     reaches the caller as RunFailed naming the class and the message, with status
     solid_failed in the exception and in summary.json."""
+
     def broken(*args, **kwargs):
         raise SolidFailed("section solve at v = -0.0008 m, p = 0 Pa: no convergence after 4 cuts")
 

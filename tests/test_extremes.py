@@ -14,22 +14,25 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.coupling import (CouplingOptions, InadmissibleIterate, make_accelerator,
-                                   solve_step)
+from foam_case.mesh import corner_jacobians
+from orchestrator.coupling import CouplingOptions, InadmissibleIterate, make_accelerator, solve_step
 from orchestrator.models.driver import CLOSURE_LIMIT, RunFailed
 from orchestrator.models.fsi import openfoam_run
-from orchestrator.outputs.history import HISTORY_FILE, read_history
-from foam_case.mesh import corner_jacobians
-from orchestrator.problem.mesh import LEVELS, build_meshes
-from orchestrator.outputs.summary import cycle_figures
-from orchestrator.problem.scene import load_scene
 from orchestrator.models.solid_cell import SolidCell
+from orchestrator.outputs.history import HISTORY_FILE, read_history
+from orchestrator.outputs.summary import cycle_figures
+from orchestrator.problem.mesh import LEVELS, build_meshes
+from orchestrator.problem.scene import load_scene
 
 #: The runs below need pimpleFoam; the safeguards are pure Python (no marker).
 openfoam = pytest.mark.openfoam
 
-SETTINGS = ["numerics.mesh=draft", "numerics.steps_per_cycle=24", "numerics.cycles=0.25",
-            "numerics.vtu_interval=0"]
+SETTINGS = [
+    "numerics.mesh=draft",
+    "numerics.steps_per_cycle=24",
+    "numerics.cycles=0.25",
+    "numerics.vtu_interval=0",
+]
 #: The reference point's omega*mu is 90 pi Pa (mu = 4.5 Pa s at omega = 20 pi rad/s).
 MU_OMEGA_MU_1000PI = "fluid.mu=50.0"
 
@@ -104,6 +107,7 @@ def _limited(limit=1.0):
 
     def admissible(x):
         return None if np.max(x) < limit else f"max(x) = {np.max(x):.3g} >= {limit}"
+
     return seen, admissible
 
 
@@ -161,8 +165,9 @@ def test_stale_reused_columns_are_dropped_when_they_make_the_residual_grow():
     rhs = [rng.normal(size=12) for _ in range(6)]
 
     def iterations(factor):
-        opts = CouplingOptions(method="iqn-ils", tolerance=1e-8, reuse_steps=8,
-                               reuse_reset_factor=factor, max_iterations=100)
+        opts = CouplingOptions(
+            method="iqn-ils", tolerance=1e-8, reuse_steps=8, reuse_reset_factor=factor, max_iterations=100
+        )
         acc = make_accelerator(opts)
         out = []
         for k, b in enumerate(rhs):
@@ -184,8 +189,9 @@ def test_an_inadmissible_estimate_from_reused_columns_is_remade_without_them():
     operator ever seeing an iterate outside the set."""
     a1, a2 = _stiff(0, 40.0), _stiff(5, 400.0)
     rng = np.random.default_rng(2)
-    opts = CouplingOptions(method="iqn-ils", tolerance=1e-8, reuse_steps=8,
-                           reuse_reset_factor=1e12, max_iterations=100)
+    opts = CouplingOptions(
+        method="iqn-ils", tolerance=1e-8, reuse_steps=8, reuse_reset_factor=1e12, max_iterations=100
+    )
     acc = make_accelerator(opts)
     for _ in range(3):
         b = rng.normal(size=12)
@@ -199,8 +205,7 @@ def test_an_inadmissible_estimate_from_reused_columns_is_remade_without_them():
         seen.append(np.abs(x).max())
         return a2 @ x + b
 
-    res = solve_step(H, np.zeros(12), acc, opts,
-                     lambda x: None if np.abs(x).max() < limit else "outside")
+    res = solve_step(H, np.zeros(12), acc, opts, lambda x: None if np.abs(x).max() < limit else "outside")
     _assert_within_the_tolerance(res.x, x_star, opts.tolerance)
     assert res.iterations <= 16 and max(seen) < limit
     assert len(acc.past) == 1  # the old steps' columns are gone, this step's are kept
@@ -291,8 +296,7 @@ def _finished_with_balances(out, s, work=WORK_BALANCE, flow=FLOW_BALANCE):
     assert summary(out)["status"] == "finished"
     h = read(out)
     assert len(h["step"]) == s.n_steps + 1
-    w_top = s.model_volume * np.sum(0.5 * (h["stress_avg"][1:] + h["stress_avg"][:-1])
-                                    * np.diff(h["strain"]))
+    w_top = s.model_volume * np.sum(0.5 * (h["stress_avg"][1:] + h["stress_avg"][:-1]) * np.diff(h["strain"]))
     assert h["strain_energy"][-1] + h["fluid_work"][-1] == pytest.approx(w_top, rel=work)
     loss = -np.diff(h["cavity_volume"]) / np.diff(h["t"])
     q = h["exit_flow_rate"][1:]

@@ -59,7 +59,9 @@ def test_hexmesh_rejects_bad_input_naming_the_parameter(mesh, change, message):
         HexMesh(**args)
 
 
-@pytest.mark.parametrize("kw, message", [({"nx": 0}, "nx must be an integer >= 1"), ({"x_half": -1.0}, "x_half must be")])
+@pytest.mark.parametrize(
+    "kw, message", [({"nx": 0}, "nx must be an integer >= 1"), ({"x_half": -1.0}, "x_half must be")]
+)
 def test_box_mesh_rejects_bad_parameters(kw, message):
     args = dict(x_half=A, y_half=B, length=L, nx=2, ny=2, nz=2) | kw
     with pytest.raises(ValueError, match=message):
@@ -146,19 +148,34 @@ def test_duct_series_limits():
 def test_write_case_writes_a_complete_case(tmp_path, mesh):
     case = write_case(tmp_path / "c", mesh, CaseConfig(FLUID))
     d = case.case_dir
-    for rel in ["constant/polyMesh/boundary", "constant/transportProperties", "constant/dynamicMeshDict",
-                "system/controlDict", "system/fvSchemes", "system/fvSolution", "0/U", "0/p", "0/pointDisplacement",
-                layout.PARAVIEW_FILE]:
+    for rel in [
+        "constant/polyMesh/boundary",
+        "constant/transportProperties",
+        "constant/dynamicMeshDict",
+        "system/controlDict",
+        "system/fvSchemes",
+        "system/fvSolution",
+        "0/U",
+        "0/p",
+        "0/pointDisplacement",
+        layout.PARAVIEW_FILE,
+    ]:
         assert (d / rel).exists(), rel
     boundary = read_foam(d / "constant/polyMesh/boundary").body
     assert {n: p["type"] for n, p in boundary.items()} == {
-        "wall": "wall", "symmetry_x": "symmetryPlane", "symmetry_y": "symmetryPlane",
-        "symmetry_z": "symmetryPlane", "exit": "patch",
+        "wall": "wall",
+        "symmetry_x": "symmetryPlane",
+        "symmetry_y": "symmetryPlane",
+        "symmetry_z": "symmetryPlane",
+        "exit": "patch",
     }
     assert read_foam(d / "0/U").header.format == "binary"
     assert read_foam(d / "constant/transportProperties").body["nu"] == pytest.approx(FLUID.nu)
     p = read_foam(d / "0/p").body["boundaryField"]
-    assert p["wall"]["type"] == "fixedFluxPressure" and p["exit"] == {"type": "fixedValue", "value": Uniform(0.0)}
+    assert p["wall"]["type"] == "fixedFluxPressure" and p["exit"] == {
+        "type": "fixedValue",
+        "value": Uniform(0.0),
+    }
     assert read_foam(d / "0/U").body["boundaryField"]["wall"]["type"] == "movingWallVelocity"
     pd = read_foam(d / "0/pointDisplacement").body["boundaryField"]
     assert pd["exit"]["type"] == "slip" and pd["symmetry_x"]["type"] == "symmetryPlane"
@@ -173,7 +190,13 @@ def test_write_case_writes_a_complete_case(tmp_path, mesh):
 
 
 def test_roles_give_a_rigid_inlet_case(tmp_path, mesh):
-    roles = {"wall": "rigid_wall", "symmetry_x": "symmetry", "symmetry_y": "symmetry", "symmetry_z": "inlet", "exit": "outlet"}
+    roles = {
+        "wall": "rigid_wall",
+        "symmetry_x": "symmetry",
+        "symmetry_y": "symmetry",
+        "symmetry_z": "inlet",
+        "exit": "outlet",
+    }
     case = write_case(tmp_path / "c", mesh, CaseConfig(FLUID, patch_roles=roles, inlet_pressure=970.0))
     d = case.case_dir
     assert read_foam(d / "constant/dynamicMeshDict").body["dynamicFvMesh"] == "staticFvMesh"

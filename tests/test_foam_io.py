@@ -54,7 +54,9 @@ def test_dictionary_round_trip_keeps_every_value_type(fmt):
     assert back["internalField"] == body["internalField"]
     np.testing.assert_array_equal(back["scalars"], body["scalars"])  # exact: repr / raw bytes
     np.testing.assert_array_equal(back["vectors"], body["vectors"])
-    np.testing.assert_array_equal(back["boundaryField"]["wall"]["value"], body["boundaryField"]["wall"]["value"])
+    np.testing.assert_array_equal(
+        back["boundaryField"]["wall"]["value"], body["boundaryField"]["wall"]["value"]
+    )
     assert back["boundaryField"]['"(sym.*)"'] == {"type": "symmetryPlane"}
     assert back["boundaryField"]["exit"]["value"] == Uniform(0.0)
     assert back["scheme"] == ("Gauss", "linear")
@@ -86,7 +88,11 @@ def test_parser_handles_comments_directives_and_counted_lists():
 
 @pytest.mark.parametrize(
     "text, message",
-    [(b"a 1", "not terminated"), (b"a { b 1;", "end of file"), (b"a nonuniform List<foo> 0();", "unsupported")],
+    [
+        (b"a 1", "not terminated"),
+        (b"a { b 1;", "end of file"),
+        (b"a nonuniform List<foo> 0();", "unsupported"),
+    ],
 )
 def test_parse_errors_name_the_file_and_line(text, message):
     with pytest.raises(FoamParseError, match=rf"myfile: line \d+: .*{message}"):
@@ -100,7 +106,9 @@ def test_patch_point_order_is_first_appearance_walking_the_faces():
 
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_polymesh_round_trip(tmp_path, fmt):
-    mesh = PolyMesh.from_hex(box_mesh(1.0, 2.0, 3.0, 2, 3, 4), {n: "patch" for n in box_mesh(1, 2, 3, 1, 1, 1).patches})
+    mesh = PolyMesh.from_hex(
+        box_mesh(1.0, 2.0, 3.0, 2, 3, 4), {n: "patch" for n in box_mesh(1, 2, 3, 1, 1, 1).patches}
+    )
     write_polymesh(tmp_path, mesh, fmt)
     back = read_polymesh(tmp_path / layout.POLYMESH_DIR)
     np.testing.assert_array_equal(back.points, mesh.points)
@@ -121,8 +129,17 @@ def test_write_foam_is_atomic_and_creates_folders(tmp_path):
 
 def _block_mesh(case, fmt):
     """A 2x3x4 box meshed by OpenFOAM's blockMesh, written in ``fmt``."""
-    control = {"application": "blockMesh", "startFrom": "startTime", "startTime": 0, "stopAt": "endTime",
-               "endTime": 1, "deltaT": 1, "writeControl": "timeStep", "writeInterval": 1, "writeFormat": fmt}
+    control = {
+        "application": "blockMesh",
+        "startFrom": "startTime",
+        "startTime": 0,
+        "stopAt": "endTime",
+        "endTime": 1,
+        "deltaT": 1,
+        "writeControl": "timeStep",
+        "writeInterval": 1,
+        "writeFormat": fmt,
+    }
     write_foam(case / "system/controlDict", FoamHeader("dictionary", "controlDict", "system"), control)
     corners = [[0, 0, 0], [1, 0, 0], [1, 2, 0], [0, 2, 0], [0, 0, 3], [1, 0, 3], [1, 2, 3], [0, 2, 3]]
     bmd = {
@@ -130,9 +147,12 @@ def _block_mesh(case, fmt):
         "vertices": [tuple(float(c) for c in v) for v in corners],
         "blocks": [("hex", list(range(8)), (2, 3, 4), "simpleGrading", (1, 1, 1))],
         "boundary": [
-            "wall", {"type": "wall", "faces": [[1, 2, 6, 5], [3, 7, 6, 2]]},
-            "sym", {"type": "symmetry", "faces": [[0, 4, 7, 3], [0, 1, 5, 4], [0, 3, 2, 1]]},
-            "exit", {"type": "patch", "faces": [[4, 5, 6, 7]]},
+            "wall",
+            {"type": "wall", "faces": [[1, 2, 6, 5], [3, 7, 6, 2]]},
+            "sym",
+            {"type": "symmetry", "faces": [[0, 4, 7, 3], [0, 1, 5, 4], [0, 3, 2, 1]]},
+            "exit",
+            {"type": "patch", "faces": [[4, 5, 6, 7]]},
         ],
     }
     write_foam(case / "system/blockMeshDict", FoamHeader("dictionary", "blockMeshDict", "system"), bmd)
@@ -146,16 +166,23 @@ def _block_mesh(case, fmt):
 def test_reads_polymesh_written_by_blockmesh(tmp_path, fmt):
     mesh = _block_mesh(tmp_path, fmt)
     assert len(mesh.points) == 3 * 4 * 5 and mesh.n_cells == 24
-    assert [(p.name, p.type, p.size) for p in mesh.patches] == [("wall", "wall", 20), ("sym", "symmetry", 26), ("exit", "patch", 6)]
+    assert [(p.name, p.type, p.size) for p in mesh.patches] == [
+        ("wall", "wall", 20),
+        ("sym", "symmetry", 26),
+        ("exit", "patch", 6),
+    ]
     quads = mesh.faces.as_quads()
     assert len(quads) == mesh.patches[-1].start + mesh.patches[-1].size
     # every face points out of its owner: the divergence theorem gives the box volume
     from foam_case.mesh import face_geometry
+
     centres, areas = face_geometry(mesh.points, quads)
     bnd = slice(mesh.n_internal_faces, None)
     assert np.einsum("ij,ij->", centres[bnd], areas[bnd]) / 3 == pytest.approx(6.0)
     # and it is the same mesh as our conversion of the same box (up to numbering)
-    ours = PolyMesh.from_hex(box_mesh(1.0, 2.0, 3.0, 2, 3, 4), {n: "patch" for n in box_mesh(1, 2, 3, 1, 1, 1).patches})
+    ours = PolyMesh.from_hex(
+        box_mesh(1.0, 2.0, 3.0, 2, 3, 4), {n: "patch" for n in box_mesh(1, 2, 3, 1, 1, 1).patches}
+    )
     assert ours.n_internal_faces == mesh.n_internal_faces
     # to blockMesh's written digits: measured 2.5e-10 (ascii), 2e-16 (binary)
     np.testing.assert_allclose(np.sort(mesh.points, axis=0), np.sort(ours.points, axis=0), rtol=1e-9)
@@ -169,7 +196,9 @@ def test_reads_fields_written_by_pimplefoam(tmp_path, fmt):
     from foam_case.units import FluidProperties
 
     mesh = box_mesh(5e-5, 7.5e-4, 1e-2, 2, 3, 4)
-    case = write_case(tmp_path / "c", mesh, CaseConfig(FluidProperties(970.0, 1.0), write_format=fmt, n_outer_correctors=2))
+    case = write_case(
+        tmp_path / "c", mesh, CaseConfig(FluidProperties(970.0, 1.0), write_format=fmt, n_outer_correctors=2)
+    )
     runner = FoamRunner(case)
     d = np.zeros((len(runner.wall_point_ids), 3))
     d[:, 0] = -1e-7 * mesh.points[runner.wall_point_ids, 0] / 5e-5
@@ -184,7 +213,9 @@ def test_reads_fields_written_by_pimplefoam(tmp_path, fmt):
     phi = read_foam(t / "phi").body["boundaryField"]["exit"]["value"]
     assert phi.shape == (6,) and np.all(phi > 0)  # fluid squeezed out through the exit
     points = read_foam(t / "polyMesh" / "points").body
-    np.testing.assert_allclose(points[runner.wall_point_ids], mesh.points[runner.wall_point_ids] + d, atol=1e-15)
+    np.testing.assert_allclose(
+        points[runner.wall_point_ids], mesh.points[runner.wall_point_ids] + d, atol=1e-15
+    )
     # and our writer reproduces OpenFOAM's file exactly enough to be read back identically
     again = parse_foam(render_foam(u.header, u.body)).body
     np.testing.assert_array_equal(again["internalField"], u.body["internalField"])

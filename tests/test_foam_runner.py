@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from foam_case import case as case_module
-from foam_case import layout, runner as runner_module
+from foam_case import layout
+from foam_case import runner as runner_module
 from foam_case.case import CaseConfig, write_case
 from foam_case.errors import (
     FoamError,
@@ -56,7 +57,9 @@ def test_picard_reruns_start_from_the_same_state(tmp_path):
     other = r.step(0.0, DT, _squeeze(r, 0.02))
     again = r.step(0.0, DT, _squeeze(r, 0.01))
     assert other.centre_pressure == pytest.approx(2 * first.centre_pressure, rel=0.05)  # Stokes: linear
-    np.testing.assert_allclose(again.face_traction, first.face_traction, rtol=1e-9, atol=1e-9 * np.abs(first.face_traction).max())
+    np.testing.assert_allclose(
+        again.face_traction, first.face_traction, rtol=1e-9, atol=1e-9 * np.abs(first.face_traction).max()
+    )
     assert again.exit_flow_rate == pytest.approx(first.exit_flow_rate, rel=1e-9)
     assert _times(r.case_dir) == ["0", "0.0001"]
     assert again.log_path.is_file() and again.log_path != first.log_path
@@ -202,7 +205,9 @@ def _affine_motion(d):
 
 
 def _moving_runner(tmp_path, motion=_affine_motion, **config):
-    case = write_case(tmp_path / "case", MESH, CaseConfig(FluidProperties(970.0, 1.0), mesh_motion="harmonic", **config))
+    case = write_case(
+        tmp_path / "case", MESH, CaseConfig(FluidProperties(970.0, 1.0), mesh_motion="harmonic", **config)
+    )
     return FoamRunner(case, mesh_motion=motion)
 
 
@@ -243,8 +248,10 @@ def test_mesh_motion_is_required_exactly_where_the_runner_uses_it(tmp_path):
 def test_a_mesh_motion_that_misses_the_wall_is_refused_before_running(tmp_path):
     """A motion made for another wall (here: moving nothing) or of the wrong shape raises
     ValueError before OpenFOAM runs."""
-    for name, motion in (("still", lambda d: np.zeros_like(MESH.points)),
-                         ("short", lambda d: np.zeros((3, 3)))):
+    for name, motion in (
+        ("still", lambda d: np.zeros_like(MESH.points)),
+        ("short", lambda d: np.zeros((3, 3))),
+    ):
         r = _moving_runner(tmp_path / name, motion)
         with pytest.raises(ValueError, match="mesh_motion"):
             r.step(0.0, DT, _squeeze(r, 0.1))

@@ -26,8 +26,13 @@ pytestmark = pytest.mark.openfoam  # skipped without OpenFOAM: tests/conftest.py
 A, B, L = 5e-5, 7.5e-4, 1e-2
 FLUID = FluidProperties(rho=970.0, mu=1.0)
 DT = 1e-4  # s; 40 viscous times a^2/nu: each step is quasi-steady
-RIGID_DUCT = {"wall": "rigid_wall", "symmetry_x": "symmetry", "symmetry_y": "symmetry",
-              "symmetry_z": "inlet", "exit": "outlet"}
+RIGID_DUCT = {
+    "wall": "rigid_wall",
+    "symmetry_x": "symmetry",
+    "symmetry_y": "symmetry",
+    "symmetry_z": "inlet",
+    "exit": "outlet",
+}
 
 
 def _closing_gap(points, wall_ids, delta):
@@ -47,7 +52,9 @@ def test_poiseuille_flow_rate_matches_the_duct_series(tmp_path):
     """
     dp = 1e6
     mesh = box_mesh(A, B, L, 10, 20, 8, grading_y=0.1)
-    runner = FoamRunner(write_case(tmp_path / "c", mesh, CaseConfig(FLUID, patch_roles=RIGID_DUCT, inlet_pressure=dp)))
+    runner = FoamRunner(
+        write_case(tmp_path / "c", mesh, CaseConfig(FLUID, patch_roles=RIGID_DUCT, inlet_pressure=dp))
+    )
     for _ in range(5):  # pseudo-time to the steady state
         res = runner.step(runner.time, DT)
         runner.accept()
@@ -71,7 +78,9 @@ def test_squeeze_flow_matches_lubrication_theory(tmp_path):
     runner = FoamRunner(write_case(tmp_path / "c", mesh, CaseConfig(FLUID)))
     n_steps, delta = 3, 0.01 * A
     for n in range(1, n_steps + 1):
-        res = runner.step(runner.time, DT, _closing_gap(mesh.points, runner.wall_point_ids, delta * n / n_steps))
+        res = runner.step(
+            runner.time, DT, _closing_gap(mesh.points, runner.wall_point_ids, delta * n / n_steps)
+        )
         runner.accept()
     w = delta / n_steps / DT
     lubrication = squeeze_centre_pressure(A - delta, B, FLUID.mu, w * B, L)
@@ -126,8 +135,12 @@ def _openfoam_wall_force(case_dir, time_name, rho):
     function object computes them (its patch normals, boundary p and viscous stress)."""
     func = f"forcesIncompressible(patches=(wall), rhoInf={rho!r}, CofR=(0 0 0))"
     env = {**os.environ, **layout.FOAM_ENV}
-    subprocess.run([layout.SOLVER, "-case", str(case_dir), "-postProcess", "-time", time_name,
-                    "-func", func], check=True, capture_output=True, env=env)
+    subprocess.run(
+        [layout.SOLVER, "-case", str(case_dir), "-postProcess", "-time", time_name, "-func", func],
+        check=True,
+        capture_output=True,
+        env=env,
+    )
     (force_dat,) = (case_dir / "postProcessing").glob("forces*/*/force.dat")
     (moment_dat,) = (case_dir / "postProcessing").glob("forces*/*/moment.dat")
 
@@ -163,7 +176,8 @@ def test_wall_traction_is_rho_p_n_minus_tau_w_as_openfoam_integrates_it(tmp_path
     force, moment = _openfoam_wall_force(runner.case_dir, runner.pending_time_name, FLUID.rho)
     ours = res.face_traction * res.face_areas[:, None]
     np.testing.assert_allclose(ours.sum(axis=0), force, rtol=0, atol=1e-13 * np.linalg.norm(force))
-    np.testing.assert_allclose(np.cross(res.face_centres, ours).sum(axis=0), moment, rtol=0,
-                               atol=1e-13 * np.linalg.norm(moment))
+    np.testing.assert_allclose(
+        np.cross(res.face_centres, ours).sum(axis=0), moment, rtol=0, atol=1e-13 * np.linalg.norm(moment)
+    )
     assert not np.allclose(res.face_normals, np.round(res.face_normals))  # bulged: tilted normals
     assert res.force[2] > 1e-3 * np.linalg.norm(res.force)  # drag towards the exit

@@ -20,8 +20,12 @@ from orchestrator.problem.scene import load_scene
 
 pytestmark = pytest.mark.openfoam
 
-SETTINGS = ["numerics.mesh=draft", "numerics.steps_per_cycle=24", "numerics.cycles=0.25",
-            "numerics.vtu_interval=2"]
+SETTINGS = [
+    "numerics.mesh=draft",
+    "numerics.steps_per_cycle=24",
+    "numerics.cycles=0.25",
+    "numerics.vtu_interval=2",
+]
 
 
 def scene(*extra):
@@ -71,8 +75,9 @@ def test_the_coupling_tolerance_bounds_the_error_against_a_tightly_converged_run
     coupling tolerance 1e-4 of each peak: stress, centre pressure, cavity volume, fluid
     work (measured: 3.6e-6, 1.3e-5, 6.5e-8, 3.8e-6). IQN-ILS needs at most 10 iterations
     per step (measured 5-6; 6-8 at 1e-7)."""
-    openfoam_run(scene("coupling.tolerance=1e-7", "coupling.max_iterations=100"),
-               tmp_path).run(progress=False)
+    openfoam_run(scene("coupling.tolerance=1e-7", "coupling.max_iterations=100"), tmp_path).run(
+        progress=False
+    )
     _agree(reference_run, tmp_path, 1e-4)
     its = read(reference_run)["coupling_iterations"][1:]
     assert np.all((its >= 1) & (its <= 10)), its
@@ -84,10 +89,17 @@ def test_a_killed_run_resumes_to_the_same_results(reference_run, tmp_path):
     step once, values equal to the uninterrupted run (1e-6 of each column's peak; measured
     1.1e-7 at most: the resumed steps converge to the coupling tolerance from another start)."""
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "orchestrator.workflows.cli", "run", "cases/default.toml", "--out", str(out),
-           "--quiet"] + [a for kv in SETTINGS for a in ("--set", kv)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "orchestrator.workflows.cli",
+        "run",
+        "cases/default.toml",
+        "--out",
+        str(out),
+        "--quiet",
+    ] + [a for kv in SETTINGS for a in ("--set", kv)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     path, written = out / HISTORY_FILE, 0
     deadline = time.monotonic() + 600
     while proc.poll() is None and time.monotonic() < deadline:
@@ -136,8 +148,12 @@ def test_vanishing_viscosity_gives_the_dry_cell(tmp_path):
     from orchestrator.models.dry import run_dry_cell
     from orchestrator.outputs.summary import cycle_figures
 
-    extra = ["loading.omega=6.283185307179586", "fluid.mu=1e-4", "numerics.steps_per_cycle=16",
-             "numerics.cycles=1.5"]
+    extra = [
+        "loading.omega=6.283185307179586",
+        "fluid.mu=1e-4",
+        "numerics.steps_per_cycle=16",
+        "numerics.cycles=1.5",
+    ]
     s = scene(*extra)
     openfoam_run(s, tmp_path / "wet").run(progress=False)
     run_dry_cell(s, tmp_path / "dry", progress=False)
@@ -160,14 +176,18 @@ def test_aitken_and_iqn_ils_agree_within_the_coupling_tolerance(reference_run, t
     more iterations."""
     openfoam_run(scene("coupling.method=aitken"), tmp_path).run(progress=False)
     _agree(tmp_path, reference_run, 1e-4)
-    assert read(tmp_path)["coupling_iterations"][1:].mean() > read(reference_run)["coupling_iterations"][1:].mean()
+    assert (
+        read(tmp_path)["coupling_iterations"][1:].mean()
+        > read(reference_run)["coupling_iterations"][1:].mean()
+    )
 
 
 def test_constant_relaxation_agrees_too(reference_run, tmp_path):
     """Constant relaxation 0.5 (11-16 iterations per step here, measured) converges to the
     same result within 1e-4."""
-    openfoam_run(scene("coupling.method=constant", "coupling.relaxation=0.5",
-                     "coupling.max_iterations=100"), tmp_path).run(progress=False)
+    openfoam_run(
+        scene("coupling.method=constant", "coupling.relaxation=0.5", "coupling.max_iterations=100"), tmp_path
+    ).run(progress=False)
     _agree(tmp_path, reference_run, 1e-4)
 
 
@@ -202,6 +222,7 @@ def test_stiff_tube_reduces_to_lubrication_squeeze_flow(tmp_path):
     centres = run.fluid.runner.case.mesh.cell_centres()
     z_probe = centres[np.argmin(np.linalg.norm(centres, axis=1)), 2]  # where p_center is read
     q = h["exit_flow_rate"][1:] / length
-    theory = np.array([squeeze_centre_pressure(sec.half_gap, sec.cavity_half_height, s.fluid.mu,
-                                               qk, length) for qk in q]) * (1 - (z_probe / length) ** 2)
+    theory = np.array(
+        [squeeze_centre_pressure(sec.half_gap, sec.cavity_half_height, s.fluid.mu, qk, length) for qk in q]
+    ) * (1 - (z_probe / length) ** 2)
     np.testing.assert_allclose(h["p_center"][1:], theory, rtol=0.03)

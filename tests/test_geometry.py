@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.problem.geometry import cross_section
-from orchestrator.problem.geometry import CAVITY_SHAPES, GeometryConfig
+from orchestrator.problem.geometry import CAVITY_SHAPES, GeometryConfig, cross_section
 from orchestrator.problem.scene import SceneError, scene_from_dict
 
 #: A feasible gap for every shape (the 0.1 mm default is too narrow for ellipse and hourglass).
@@ -45,8 +44,7 @@ def test_fractions_and_curves(shape):
     assert s.fluid_volume_fraction == pytest.approx(cfg.fluid_volume_fraction, rel=1e-9)
     assert s.tube_volume_fraction == pytest.approx(cfg.tube_volume_fraction, rel=1e-9)
     assert s.hydraulic_diameter == pytest.approx(4 * s.cavity_area / s.cavity_perimeter, rel=1e-12)
-    for curve, top in ((s.cavity_curve, s.cavity_half_height),
-                       (s.outer_curve, s.tube_outer_half_height)):
+    for curve, top in ((s.cavity_curve, s.cavity_half_height), (s.outer_curve, s.tube_outer_half_height)):
         assert curve[0, 1] == 0.0 and abs(curve[-1, 0]) < 1e-15
         assert curve[-1, 1] == pytest.approx(top, rel=1e-12)
     assert s.outer_curve[:, 0].max() == pytest.approx(s.tube_outer_half_width, rel=1e-9)
@@ -54,8 +52,7 @@ def test_fractions_and_curves(shape):
     assert s.tube_outer_half_height < 0.5 * cfg.cell_height
     # the polylines are polygons of the true curves (65 points per piece): their areas agree
     # to 3e-3 (measured at most 7.2e-4, rounded slot's outer curve; a straight slot: 2e-15)
-    for curve, area in ((s.cavity_curve, s.cavity_area),
-                        (s.outer_curve, s.cavity_area + s.tube_area)):
+    for curve, area in ((s.cavity_curve, s.cavity_area), (s.outer_curve, s.cavity_area + s.tube_area)):
         x, y = np.r_[0.0, curve[:, 0]], np.r_[0.0, curve[:, 1]]
         assert 4 * 0.5 * (x @ np.roll(y, -1) - y @ np.roll(x, -1)) == pytest.approx(area, rel=3e-3)
 
@@ -75,7 +72,8 @@ def test_shape_formulas():
     assert e.cavity_area == pytest.approx(math.pi * a * b, rel=1e-12)
     th = np.linspace(0, 2 * math.pi, 20001)
     assert e.cavity_perimeter == pytest.approx(
-        np.hypot(np.diff(a * np.cos(th)), np.diff(b * np.sin(th))).sum(), rel=1e-6)
+        np.hypot(np.diff(a * np.cos(th)), np.diff(b * np.sin(th))).sum(), rel=1e-6
+    )
 
     hg = cross_section(config("hourglass", waist_ratio=0.4))
     assert hg.cavity_curve[0, 0] == pytest.approx(0.4 * hg.half_gap, rel=1e-12)
@@ -85,22 +83,35 @@ def test_shape_formulas():
     assert flat.wall_thickness == pytest.approx(slot.wall_thickness, rel=1e-9)
 
 
-@pytest.mark.parametrize("kw, keys", [
-    # cavity taller than the cell: 0.3 * 2 mm^2 / 0.1 mm = 6 mm > 2 mm
-    (dict(shape="slot", fluid_volume_fraction=0.3, tube_volume_fraction=0.6),
-     ["geometry.fluid_volume_fraction = 0.3", "geometry.cavity_gap", "geometry.cell_height",
-      "fluid_volume_fraction < 0.1 "]),
-    # the tube wall does not fit around the default cavity
-    (dict(shape="slot", tube_volume_fraction=0.6),
-     ["geometry.tube_volume_fraction = 0.6", "geometry.fluid_volume_fraction",
-      "tube_volume_fraction <"]),
-    # the default gap is too narrow for an ellipse of this area plus its wall
-    (dict(shape="ellipse", cavity_gap=0.1e-3), ["geometry.tube_volume_fraction", "'ellipse'"]),
-    # the two semicircles of a wide rounded slot exceed the cavity area
-    (dict(shape="rounded_slot", cavity_gap=0.5e-3),
-     ["geometry.fluid_volume_fraction", "cavity_gap"]),
-    (dict(shape="hourglass", cavity_gap=0.1e-3), ["geometry.fluid_volume_fraction", "'hourglass'"]),
-])
+@pytest.mark.parametrize(
+    "kw, keys",
+    [
+        # cavity taller than the cell: 0.3 * 2 mm^2 / 0.1 mm = 6 mm > 2 mm
+        (
+            dict(shape="slot", fluid_volume_fraction=0.3, tube_volume_fraction=0.6),
+            [
+                "geometry.fluid_volume_fraction = 0.3",
+                "geometry.cavity_gap",
+                "geometry.cell_height",
+                "fluid_volume_fraction < 0.1 ",
+            ],
+        ),
+        # the tube wall does not fit around the default cavity
+        (
+            dict(shape="slot", tube_volume_fraction=0.6),
+            [
+                "geometry.tube_volume_fraction = 0.6",
+                "geometry.fluid_volume_fraction",
+                "tube_volume_fraction <",
+            ],
+        ),
+        # the default gap is too narrow for an ellipse of this area plus its wall
+        (dict(shape="ellipse", cavity_gap=0.1e-3), ["geometry.tube_volume_fraction", "'ellipse'"]),
+        # the two semicircles of a wide rounded slot exceed the cavity area
+        (dict(shape="rounded_slot", cavity_gap=0.5e-3), ["geometry.fluid_volume_fraction", "cavity_gap"]),
+        (dict(shape="hourglass", cavity_gap=0.1e-3), ["geometry.fluid_volume_fraction", "'hourglass'"]),
+    ],
+)
 def test_infeasible_raises_scene_error(kw, keys):
     """Infeasible sections raise SceneError naming the keys, values and a range that fits."""
     shape = kw.pop("shape")

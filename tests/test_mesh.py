@@ -1,20 +1,29 @@
 """Solid and fluid hex meshes: validity, volume fractions, named boundaries, interface matching."""
 
-from functools import lru_cache
+from functools import cache
 
 import meshio
 import numpy as np
 import pytest
+from test_geometry import config
 
 from foam_case.mesh import corner_jacobians
-from orchestrator.problem.mesh import (CAVITY, FLUID_PATCHES, LEVELS, MATRIX, SOLID_FACETS, TUBE,
-                                       build_meshes, graded_layers, plot_cross_section, write_vtu)
+from orchestrator.problem.geometry import CAVITY_SHAPES, GeometryConfig
+from orchestrator.problem.mesh import (
+    CAVITY,
+    FLUID_PATCHES,
+    LEVELS,
+    MATRIX,
+    SOLID_FACETS,
+    TUBE,
+    build_meshes,
+    graded_layers,
+    plot_cross_section,
+    write_vtu,
+)
+from orchestrator.problem.scene import SceneError
 from solid import hex_volumes
 from solid.model import HEX_FACES
-from orchestrator.problem.geometry import CAVITY_SHAPES, GeometryConfig
-from orchestrator.problem.scene import SceneError
-
-from test_geometry import config
 
 #: Levels with stated accuracy; "draft" (quick looks, coupled-run tests) is checked separately.
 ACCURATE = ("coarse", "medium", "fine")
@@ -26,7 +35,7 @@ SOLID_HEX_RANGE = {"coarse": (1500, 2500), "medium": (10_000, 20_000), "fine": (
 FRACTION_TOL = {"coarse": 1e-2, "medium": 5e-3, "fine": 2.5e-3}
 
 
-@lru_cache(maxsize=None)
+@cache
 def meshes(shape, level):
     return build_meshes(config(shape), level)
 
@@ -95,11 +104,16 @@ def test_named_boundaries(shape, level):
         "symmetry_z": (2, 0.0, [0, 0, -1], None),
         "exit": (2, L, [0, 0, 1], None),
     }
-    fluid_planes = {"symmetry_y": (1, 0.0, [0, -1, 0], x_wall0 * L),
-                    "symmetry_x": (0, 0.0, [-1, 0, 0], h * L),
-                    "symmetry_z": planes["symmetry_z"], "exit": planes["exit"]}
-    for mesh_points, faces, table, cells in ((s.points, s.facets, planes, s.hexes),
-                                             (f.points, f.patches, fluid_planes, f.cells)):
+    fluid_planes = {
+        "symmetry_y": (1, 0.0, [0, -1, 0], x_wall0 * L),
+        "symmetry_x": (0, 0.0, [-1, 0, 0], h * L),
+        "symmetry_z": planes["symmetry_z"],
+        "exit": planes["exit"],
+    }
+    for mesh_points, faces, table, cells in (
+        (s.points, s.facets, planes, s.hexes),
+        (f.points, f.patches, fluid_planes, f.cells),
+    ):
         volume = hex_volumes(mesh_points, cells).sum()
         section_area = volume / L
         for name, (axis, value, normal, area) in table.items():
@@ -107,7 +121,8 @@ def test_named_boundaries(shape, level):
             assert np.all(mesh_points[quads][..., axis] == value), name
             area = section_area if area is None else area
             assert area_vectors(mesh_points, quads).sum(axis=0) == pytest.approx(
-                area * np.array(normal), rel=1e-9, abs=1e-9 * area), name
+                area * np.array(normal), rel=1e-9, abs=1e-9 * area
+            ), name
         everything = np.vstack(list(faces.values()))
         av = area_vectors(mesh_points, everything)
         centre = mesh_points[everything].mean(axis=1)
@@ -272,6 +287,5 @@ def test_draft_level_is_a_valid_matching_mesh():
     cell = m.section.cell_width * m.section.cell_height / 4 * m.z[-1]
     fluid = hex_volumes(m.fluid.points, m.fluid.cells).sum() / cell
     assert abs(fluid - 0.075) < 1e-12
-    np.testing.assert_array_equal(m.fluid.points[m.fluid_wall_nodes],
-                                  m.solid.points[m.solid_interface_nodes])
+    np.testing.assert_array_equal(m.fluid.points[m.fluid_wall_nodes], m.solid.points[m.solid_interface_nodes])
     assert LEVELS["draft"].half_gap_cells == 5

@@ -61,8 +61,11 @@ def test_the_extension_is_refused_for_a_case_it_cannot_hold():
     pts[on_x0, 0] = 0.1 * A * pts[on_x0, 2] / L  # symmetry_x tilted
     with pytest.raises(ValueError, match="'symmetry_x' is not a plane"):
         HarmonicExtension.for_case(HexMesh(pts, box.cells, box.patches), CONFIG)
-    rigid = CaseConfig(FluidProperties(970.0, 1.0), mesh_motion="harmonic",
-                       patch_roles={**CONFIG.patch_roles, "wall": "rigid_wall"})
+    rigid = CaseConfig(
+        FluidProperties(970.0, 1.0),
+        mesh_motion="harmonic",
+        patch_roles={**CONFIG.patch_roles, "wall": "rigid_wall"},
+    )
     with pytest.raises(ValueError, match="no moving_wall"):
         HarmonicExtension.for_case(box, rigid)
 

@@ -11,8 +11,9 @@ from orchestrator.problem.scene import load_scene
 def groups(omega_pi, omega_mu_pi):
     """Reference similarity scene at omega = omega_pi * pi, omega*mu = omega_mu_pi * pi Pa."""
     mu = omega_mu_pi / omega_pi
-    return pi_groups(load_scene("cases/default.toml", [f"loading.omega={omega_pi * math.pi}",
-                                                        f"fluid.mu={mu}"]))
+    return pi_groups(
+        load_scene("cases/default.toml", [f"loading.omega={omega_pi * math.pi}", f"fluid.mu={mu}"])
+    )
 
 
 def test_reynolds_range_of_the_similarity_study():

@@ -9,19 +9,32 @@ metric of every comparison is known by hand.
 import csv
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
 
-from orchestrator.workflows.cli import main
 from orchestrator.outputs.history import HISTORY_FILE, History
-from orchestrator.workflows.report import (PV_TOLERANCE, SIGMA_TOLERANCE, build_report,
-                                 compare_sigma_curves, relative_rms_difference, write_report)
 from orchestrator.problem.scene import Scene, scene_to_dict, write_scene
-from orchestrator.workflows.sweep import (POINTS_DIR, POINTS_FILE, RESULT_TAIL, RESULTS_FILE, SWEEP_RECORD,
-                                resolve_point)
+from orchestrator.workflows.cli import main
+from orchestrator.workflows.report import (
+    PV_TOLERANCE,
+    SIGMA_TOLERANCE,
+    build_report,
+    compare_sigma_curves,
+    relative_rms_difference,
+    write_report,
+)
+from orchestrator.workflows.sweep import (
+    POINTS_DIR,
+    POINTS_FILE,
+    RESULT_TAIL,
+    RESULTS_FILE,
+    SWEEP_RECORD,
+    resolve_point,
+)
 
 PI = math.pi
 #: Metrics of curves that agree exactly are ~ rounding of omega * mu (1e-16 relative).
@@ -38,7 +51,7 @@ def sigma_of(omega_mu: float) -> float:
 
 @dataclass
 class Spec:
-    params: dict[str, Any]                       # grid keys as a sweep file writes them
+    params: dict[str, Any]  # grid keys as a sweep file writes them
     status: str = "finished"
     sigma: Callable[[Scene], float] | None = None  # default: sigma_of(omega * mu)
     history: Callable[[Scene], dict] | None = None
@@ -69,8 +82,17 @@ def make_sweep(root, specs: list[Spec], record: bool = True):
             hist = History(run / HISTORY_FILE, columns)
             for row in zip(*(spec.history(scene)[c] for c in columns)):
                 hist.append(dict(zip(columns, row)))
-        rows.append({"id": pid, **spec.params, "status": spec.status, "reason": spec.reason,
-                     "efficiency": eff, "steps": scene.n_steps, "wall_time_s": 1.0})
+        rows.append(
+            {
+                "id": pid,
+                **spec.params,
+                "status": spec.status,
+                "reason": spec.reason,
+                "efficiency": eff,
+                "steps": scene.n_steps,
+                "wall_time_s": 1.0,
+            }
+        )
     columns = ["id", *keys, *RESULT_TAIL]
     with open(root / RESULTS_FILE, "w", newline="") as fh:
         w = csv.DictWriter(fh, columns, lineterminator="\n", restval="nan")
@@ -91,11 +113,17 @@ OMEGA_MUS = ("10 pi Pa", "50 pi Pa", "90 pi Pa", "200 pi Pa")
 
 def similarity_specs(perturb_100pi: float = 0.0, amplitudes=(-0.0125,)) -> list[Spec]:
     """The reference's similarity study: the same omega*mu set at each of three omegas."""
+
     def sigma(scene):
         s = sigma_of(scene.loading.omega * scene.fluid.mu)
         return s * (1 + perturb_100pi) if math.isclose(scene.loading.omega, 100 * PI) else s
-    return [Spec({"loading.amplitude_ratio": a, "loading.omega": w, "omega_mu": wm}, sigma=sigma)
-            for a in amplitudes for w in OMEGAS for wm in OMEGA_MUS]
+
+    return [
+        Spec({"loading.amplitude_ratio": a, "loading.omega": w, "omega_mu": wm}, sigma=sigma)
+        for a in amplitudes
+        for w in OMEGAS
+        for wm in OMEGA_MUS
+    ]
 
 
 # ---------------------------------------------------------------------- the metric
@@ -118,8 +146,9 @@ def test_sigma_curves_with_different_omega_mu_sets_are_compared_within_the_overl
     x, a, b, d = compare_sigma_curves(xa, 1e-3 * xa + 0.1, xb, 1e-3 * xb + 0.1)
     np.testing.assert_allclose(x, np.array([20.0, 30.0, 40.0, 50.0]) * PI, rtol=1e-15)
     assert d < EXACT
-    x, a, b, d = compare_sigma_curves(np.array([10.0, 30.0]), np.array([0.1, 0.3]),
-                                      np.array([20.0]), np.array([0.25]))
+    x, a, b, d = compare_sigma_curves(
+        np.array([10.0, 30.0]), np.array([0.1, 0.3]), np.array([20.0]), np.array([0.25])
+    )
     assert x.tolist() == [20.0] and d == pytest.approx(0.05 / 0.225, abs=1e-12)
     x, *_, d = compare_sigma_curves(np.array([1.0, 2.0]), np.ones(2), np.array([3.0, 4.0]), np.ones(2))
     assert x.size == 0 and math.isnan(d)
@@ -134,8 +163,9 @@ def test_sigma_a_function_of_omega_mu_only_holds(tmp_path):
     out = make_sweep(tmp_path / "sw", similarity_specs())
     report, text = write_report(out)
     e6 = report["eq6"]
-    assert [(c["omega_a"] / PI, c["omega_b"] / PI) for c in e6["comparisons"]] == \
-        pytest.approx([(20, 100), (20, 200), (100, 200)])
+    assert [(c["omega_a"] / PI, c["omega_b"] / PI) for c in e6["comparisons"]] == pytest.approx(
+        [(20, 100), (20, 200), (100, 200)]
+    )
     for c in e6["comparisons"]:
         assert c["n"] == 4 and c["metric"] < EXACT and c["holds"]
         np.testing.assert_allclose(c["omega_mu"], [10 * PI, 50 * PI, 90 * PI, 200 * PI], rtol=1e-12)
@@ -167,21 +197,36 @@ def test_points_are_compared_only_within_groups_of_equal_other_parameters(tmp_pa
     are written, the per-omega one with a panel per A/H and three curves each, the per-A/H
     one with a panel per omega; the lone point (nothing to compare it with) is in no panel
     but is listed."""
+
     def sigma(scene):  # A/H changes Sigma: a comparison across A/H would not hold
         return sigma_of(scene.loading.omega * scene.fluid.mu) * (-scene.loading.amplitude_ratio / 0.01)
+
     specs = similarity_specs(amplitudes=(-0.005, -0.0125))
-    specs.append(Spec({"loading.amplitude_ratio": -0.005, "loading.omega": "20 pi rad/s",
-                       "omega_mu": "10 pi Pa", "scale": 2.0}))
+    specs.append(
+        Spec(
+            {
+                "loading.amplitude_ratio": -0.005,
+                "loading.omega": "20 pi rad/s",
+                "omega_mu": "10 pi Pa",
+                "scale": 2.0,
+            }
+        )
+    )
     for s in specs:
         s.sigma = sigma
     report = build_report(make_sweep(tmp_path / "sw", specs))
     e6 = report["eq6"]
-    assert [c["group"] for c in e6["comparisons"]] == \
-        ["E_tube = 2000 MPa, G = 10 MPa, A/H = -0.005"] * 3 + \
-        ["E_tube = 2000 MPa, G = 10 MPa, A/H = -0.0125"] * 3
+    assert [c["group"] for c in e6["comparisons"]] == ["E_tube = 2000 MPa, G = 10 MPa, A/H = -0.005"] * 3 + [
+        "E_tube = 2000 MPa, G = 10 MPa, A/H = -0.0125"
+    ] * 3
     assert report["points"][-1]["id"] == "p0024"
-    plotted = {i for plot in report["plots"].values() for panel in plot["panels"]
-               for c in panel["curves"] for i in c["ids"]}
+    plotted = {
+        i
+        for plot in report["plots"].values()
+        for panel in plot["panels"]
+        for c in panel["curves"]
+        for i in c["ids"]
+    }
     assert plotted == {f"p{i:04d}" for i in range(24)}
     assert e6["verdict"] == "holds" and e6["worst"] < EXACT
     by_omega, by_ah = report["plots"]["sigma_by_omega"], report["plots"]["sigma_by_amplitude"]
@@ -199,10 +244,18 @@ def test_failed_and_closed_points_are_plotted_and_listed_but_not_in_the_metrics(
     report.json's points and counts and in report.md; the comparisons still have the four
     finished omega*mu values and d < 1e-12."""
     specs = similarity_specs() + [
-        Spec({"loading.omega": "100 pi rad/s", "omega_mu": "150 pi Pa"}, status="diverged",
-             sigma=lambda s: 0.9, reason="coupling failed in step 20"),
-        Spec({"loading.omega": "100 pi rad/s", "omega_mu": "120 pi Pa"}, status="closed",
-             reason="side walls closed at the exit")]
+        Spec(
+            {"loading.omega": "100 pi rad/s", "omega_mu": "150 pi Pa"},
+            status="diverged",
+            sigma=lambda s: 0.9,
+            reason="coupling failed in step 20",
+        ),
+        Spec(
+            {"loading.omega": "100 pi rad/s", "omega_mu": "120 pi Pa"},
+            status="closed",
+            reason="side walls closed at the exit",
+        ),
+    ]
     for s in specs[-2:]:
         s.params = {"loading.amplitude_ratio": -0.0125, **s.params}
     out = make_sweep(tmp_path / "sw", specs)
@@ -229,8 +282,9 @@ def test_scenes_come_from_each_points_scene_toml_without_sweep_json(tmp_path):
     with_record = build_report(make_sweep(tmp_path / "a", specs), plots=False)
     without = build_report(make_sweep(tmp_path / "b", specs, record=False), plots=False)
     assert not (tmp_path / "b" / SWEEP_RECORD).exists()
-    assert [c["metric"] for c in without["eq6"]["comparisons"]] == \
-        pytest.approx([c["metric"] for c in with_record["eq6"]["comparisons"]], abs=1e-15)
+    assert [c["metric"] for c in without["eq6"]["comparisons"]] == pytest.approx(
+        [c["metric"] for c in with_record["eq6"]["comparisons"]], abs=1e-15
+    )
 
 
 # ---------------------------------------------------------------------- Eqs. 7-8
@@ -238,6 +292,7 @@ def scaled_history(p_factor: float = 1.0, v_factor: float = 1.0, transient: floa
     """history of a run whose P/(omega mu) and V/(omega L_T) are analytic functions of
     omega t; the steady cycle's P and V are multiplied by the factors, the first half cycle
     (the transient, outside the steady cycle) by 1 + transient."""
+
     def history(scene):
         n, w = scene.n_steps, scene.loading.omega
         t = np.arange(n + 1) * scene.time_step
@@ -248,6 +303,7 @@ def scaled_history(p_factor: float = 1.0, v_factor: float = 1.0, transient: floa
         p = np.where(steady, p * p_factor, p * (1 + transient))
         v = np.where(steady, v * v_factor, v * (1 + transient))
         return {"step": np.arange(n + 1), "t": t, "omega_t": wt, "p_center": p, "v_exit": v}
+
     return history
 
 
@@ -255,8 +311,10 @@ def scaled_specs(run_b) -> list[Spec]:
     """The reference's scaling pair: A/H = -0.01, omega = 100 pi, E = 2000 / 1500 MPa,
     G = 10 / 7.5 MPa, mu = 1 / 0.75 Pa s (scale 1 and 0.75)."""
     base = {"loading.amplitude_ratio": -0.01, "loading.omega": "100 pi rad/s", "fluid.mu": 1.0}
-    return [Spec(base | {"scale": 1.0}, history=scaled_history()),
-            Spec(base | {"scale": 0.75}, history=run_b)]
+    return [
+        Spec(base | {"scale": 1.0}, history=scaled_history()),
+        Spec(base | {"scale": 0.75}, history=run_b),
+    ]
 
 
 def test_a_scaled_pair_with_equal_normalised_responses_holds(tmp_path):
@@ -337,14 +395,18 @@ def test_scaled_pair_samples_without_pressure_are_left_out(tmp_path):
     """Empty p_center cells (as at step 0 of a real run) in the last 5 steady-cycle samples
     of one run: the pair is compared on the other 32 samples (d < 1e-12, holds, 5 left
     out); with every cell empty it is listed with the reason and Eqs. 7-8 are not tested."""
+
     def holes(n_empty):
         def history(scene):
             h = scaled_history()(scene)
-            h["p_center"][len(h["t"]) - n_empty:] = np.nan
+            h["p_center"][len(h["t"]) - n_empty :] = np.nan
             return h
+
         return history
-    (c,) = build_report(make_sweep(tmp_path / "a", scaled_specs(holes(5))),
-                        plots=False)["eq7_8"]["comparisons"]
+
+    (c,) = build_report(make_sweep(tmp_path / "a", scaled_specs(holes(5))), plots=False)["eq7_8"][
+        "comparisons"
+    ]
     assert (c["n"], c["n_missing"]) == (32, 5) and c["metric_P"] < EXACT and c["holds"]
     e7 = build_report(make_sweep(tmp_path / "b", scaled_specs(holes(55))), plots=False)["eq7_8"]
     (c,) = e7["comparisons"]

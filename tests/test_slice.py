@@ -13,13 +13,20 @@ import numpy as np
 import pytest
 
 from foam_case.analytic import duct_resistance
+from orchestrator.models.driver import RUN_COLUMNS, RunFailed
 from orchestrator.models.dry import run_dry_cell
+from orchestrator.models.slice import (
+    FIELDS,
+    CrossSectionModel,
+    SectionTable,
+    SliceRun,
+    Stations,
+    flow_step,
+    run_slice,
+)
 from orchestrator.outputs.history import HISTORY_FILE, read_history
 from orchestrator.problem.mesh import build_section_meshes
 from orchestrator.problem.scene import SceneError, load_scene
-from orchestrator.models.slice import (FIELDS, CrossSectionModel, SectionTable, SliceRun, Stations,
-                                flow_step, run_slice)
-from orchestrator.models.driver import RUN_COLUMNS, RunFailed
 
 SLICE = ["numerics.fidelity=slice"]
 
@@ -64,8 +71,12 @@ def test_section_equals_the_3d_dry_cell(section, tmp_path):
     3D dry cell's top force and cavity volume are the section's per-length values x L_T
     (same elements): within 1e-8 at the first loading steps (both are Newton solutions;
     measured 3.1e-9 at most)."""
-    s = scene("numerics.mesh=coarse", "numerics.steps_per_cycle=12", "numerics.cycles=0.25",
-              "numerics.vtu_interval=0")
+    s = scene(
+        "numerics.mesh=coarse",
+        "numerics.steps_per_cycle=12",
+        "numerics.cycles=0.25",
+        "numerics.vtu_interval=0",
+    )
     run_dry_cell(s, tmp_path, progress=False)
     h = read_history(tmp_path / HISTORY_FILE)
     L, area_top = s.geometry.tube_half_length, 0.5 * s.geometry.cell_width * s.geometry.tube_half_length
@@ -106,14 +117,16 @@ def test_lubrication_squeeze_flow_is_the_parabola():
     the parabola; measured 1.9e-15), from rest in one backward-Euler step."""
     L, mu, k, dt = 10e-3, 4.5, 3e-17, 1e-3
     q_per_v = 5e-4  # m^2 of area per m of v
-    stations = Stations(np.concatenate([[0.0], np.cumsum(np.geomspace(1.0, 0.25, 20))]) /
-                        np.sum(np.geomspace(1.0, 0.25, 20)) * L)
+    stations = Stations(
+        np.concatenate([[0.0], np.cumsum(np.geomspace(1.0, 0.25, 20))])
+        / np.sum(np.geomspace(1.0, 0.25, 20))
+        * L
+    )
     table = _rigid_table(None, q_per_v, k)
     v0, v1 = 0.0, -2e-7 / q_per_v * dt  # area loss rate q = 2e-7 m^2/s
     a_old = table("area", v0, np.zeros(len(stations.z)))
-    p, _, its = flow_step(table, stations, v1, a_old, np.zeros(len(stations.z)), dt, mu,
-                          axial=False)
-    exact = mu * 2e-7 * (L ** 2 - stations.z ** 2) / (2 * k)
+    p, _, its = flow_step(table, stations, v1, a_old, np.zeros(len(stations.z)), dt, mu, axial=False)
+    exact = mu * 2e-7 * (L**2 - stations.z**2) / (2 * k)
     assert np.max(np.abs(p - exact)) < 1e-12 * exact[0]
     assert its <= 3
 
@@ -177,8 +190,11 @@ def test_side_wall_closure_stops_the_run_with_a_diagnosis(tmp_path):
     'closed', the z and phase of the closure (within the step that reaches it), and every
     finished step kept, none past the closure."""
     s = scene("numerics.mesh=draft", "numerics.steps_per_cycle=24", "loading.amplitude_ratio=-0.04")
-    with pytest.raises(RunFailed, match=r"95 % closure at z = [\d.]+ mm, omega t = .* rad .*"
-                                         r"contact is not modelled") as info:
+    with pytest.raises(
+        RunFailed,
+        match=r"95 % closure at z = [\d.]+ mm, omega t = .* rad .*"
+        r"contact is not modelled",
+    ) as info:
         run_slice(s, tmp_path, progress=False)
     h = read_history(tmp_path / HISTORY_FILE)
     assert 1 < len(h["step"]) < s.n_steps
@@ -207,8 +223,9 @@ def test_axial_strains_balance_the_total_axial_force(section, tmp_path):
     L = Stations(z).lengths
     p = 5e6 * (1 - (z / 10e-3) ** 2)
     eps = axial_strains(table, L, 0.5 * s.amplitude, p)
-    total = (section_values(table, 0.5 * s.amplitude, p, eps, "axial_force")
-             - p * section_values(table, 0.5 * s.amplitude, p, eps, "area"))
+    total = section_values(table, 0.5 * s.amplitude, p, eps, "axial_force") - p * section_values(
+        table, 0.5 * s.amplitude, p, eps, "area"
+    )
     assert np.ptp(total) < 1e-12 * np.abs(total).max()
     assert abs(np.sum(L * eps)) < 1e-12 * np.abs(eps).max() * z[-1]
     assert eps[0] > 0 > eps[-1]  # the pressurised centre stretches, the exit shortens
@@ -216,10 +233,17 @@ def test_axial_strains_balance_the_total_axial_force(section, tmp_path):
     assert np.abs(uniform).max() < 1e-12
 
 
-@pytest.mark.parametrize("overrides", [
-    ["fluid.mu=0.005"], ["fluid.mu=0.05"],                         # omega*mu = 0.1 pi, 1 pi Pa
-    ["matrix.nu=0.4999"], ["numerics.steps_per_cycle=8"], ["numerics.steps_per_cycle=144"],
-], ids=["omega_mu_0.1pi", "omega_mu_1pi", "nu_0.4999", "steps_8", "steps_144"])
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["fluid.mu=0.005"],
+        ["fluid.mu=0.05"],  # omega*mu = 0.1 pi, 1 pi Pa
+        ["matrix.nu=0.4999"],
+        ["numerics.steps_per_cycle=8"],
+        ["numerics.steps_per_cycle=144"],
+    ],
+    ids=["omega_mu_0.1pi", "omega_mu_1pi", "nu_0.4999", "steps_8", "steps_144"],
+)
 def test_slice_extremes_end_in_a_balanced_result(overrides, tmp_path):
     """Small omega*mu, nu = 0.4999, 8 and 144 steps per cycle: each run finishes with
     0 <= Sigma <= 1 and the energy balance closed within 1e-4 of the input (measured:
@@ -232,8 +256,9 @@ def test_slice_extremes_end_in_a_balanced_result(overrides, tmp_path):
     assert "warnings" not in summary
 
 
-@pytest.mark.parametrize("overrides", [["fluid.mu=50"], ["loading.amplitude_ratio=-0.02"]],
-                         ids=["omega_mu_1000pi", "A_H_0.02"])
+@pytest.mark.parametrize(
+    "overrides", [["fluid.mu=50"], ["loading.amplitude_ratio=-0.02"]], ids=["omega_mu_1000pi", "A_H_0.02"]
+)
 def test_exit_closes_at_large_omega_mu_or_amplitude(overrides, tmp_path):
     """omega*mu = 1000 pi Pa, or |A/H| = 0.02: the pressurised centre stretches, the sections
     at the exit shorten, and the side walls there reach 95 % closure (the reference's contact
@@ -248,8 +273,12 @@ def test_exit_closes_at_large_omega_mu_or_amplitude(overrides, tmp_path):
 def test_sigma_rises_with_omega_mu_from_elastic_to_viscous(tmp_path):
     """omega*mu = 0.1 pi -> Sigma ~ 0 (the fluid leaves freely), 100 pi -> Sigma > 0.5, monotone
     over the decades in between at the reference amplitude (draft sections)."""
-    sigmas = [run_slice(scene("numerics.mesh=draft", f"fluid.mu={mu}"), tmp_path / str(mu),
-                        progress=False).summary["efficiency"] for mu in (0.005, 0.05, 0.5, 5.0)]
+    sigmas = [
+        run_slice(scene("numerics.mesh=draft", f"fluid.mu={mu}"), tmp_path / str(mu), progress=False).summary[
+            "efficiency"
+        ]
+        for mu in (0.005, 0.05, 0.5, 5.0)
+    ]
     assert sigmas[0] < 0.005 and sigmas[-1] > 0.5
     assert np.all(np.diff(sigmas) > 0), sigmas
 

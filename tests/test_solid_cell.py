@@ -3,8 +3,19 @@
 import numpy as np
 import pytest
 
-from solid import (FacetSet, FollowerPressure, Loads, NeoHookean, NewtonOptions, SaintVenantKirchhoff,
-                   SolidModel, SolidState, StaticSolver, enclosed_volume, reaction_force)
+from solid import (
+    FacetSet,
+    FollowerPressure,
+    Loads,
+    NeoHookean,
+    NewtonOptions,
+    SaintVenantKirchhoff,
+    SolidModel,
+    SolidState,
+    StaticSolver,
+    enclosed_volume,
+    reaction_force,
+)
 from solid.simple_meshes import boundary_quads, structured_hexes
 from solid.verification import face_dofs
 
@@ -13,7 +24,9 @@ GAP2, SLOT2, WALL = 0.05e-3, 0.75e-3, 0.1e-3
 
 
 def _axis(breaks, counts):
-    return np.unique(np.concatenate([np.linspace(a, b, n + 1) for a, b, n in zip(breaks[:-1], breaks[1:], counts)]))
+    return np.unique(
+        np.concatenate([np.linspace(a, b, n + 1) for a, b, n in zip(breaks[:-1], breaks[1:], counts)])
+    )
 
 
 def _cell():
@@ -34,9 +47,19 @@ def _cell():
 @pytest.fixture(scope="module")
 def cell():
     P, Hs, region, Hc = _cell()
-    model = SolidModel(P, Hs, region, [SaintVenantKirchhoff(2000e6, 0.35, 1100), NeoHookean(10e6, 0.4995, 1100)])
-    fixed = np.concatenate([face_dofs(P, 0, 0.0), face_dofs(P, 0, W2), face_dofs(P, 1, 0.0), face_dofs(P, 1, H2),
-                            face_dofs(P, 2, 0.0), face_dofs(P, 2, LZ)])
+    model = SolidModel(
+        P, Hs, region, [SaintVenantKirchhoff(2000e6, 0.35, 1100), NeoHookean(10e6, 0.4995, 1100)]
+    )
+    fixed = np.concatenate(
+        [
+            face_dofs(P, 0, 0.0),
+            face_dofs(P, 0, W2),
+            face_dofs(P, 1, 0.0),
+            face_dofs(P, 1, H2),
+            face_dofs(P, 2, 0.0),
+            face_dofs(P, 2, LZ),
+        ]
+    )
     used = np.zeros(len(P), bool)
     used[Hs.ravel()] = True
     fixed = fixed[used[fixed // 3]]  # cavity-only nodes are not solid dofs: keep them out

@@ -57,7 +57,9 @@ def test_slow_dynamic_loading_matches_static():
     L = 1e-3
     P, H = box_mesh(L, L, L, 3, 3, 3)
     model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(10e6, 0.45, 1100.0)])
-    fixed = np.concatenate([face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0), face_dofs(P, 2, 0.0), face_dofs(P, 1, L)])
+    fixed = np.concatenate(
+        [face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0), face_dofs(P, 2, 0.0), face_dofs(P, 1, L)]
+    )
     top = np.isin(fixed, face_dofs(P, 1, L))
     dyn = DynamicSolver(model, fixed, NewtonOptions(modified=True), DynamicOptions("generalized_alpha", 0.5))
     state = SolidState.zeros(model.n_nodes)
@@ -65,7 +67,9 @@ def test_slow_dynamic_loading_matches_static():
     for k in range(1, n + 1):
         state, info = dyn.step(state, 1e-3, np.where(top, -0.03 * L * k / n, 0.0))
         assert info.converged
-    static, _ = StaticSolver(model, fixed).solve(SolidState.zeros(model.n_nodes), np.where(top, -0.03 * L, 0.0))
+    static, _ = StaticSolver(model, fixed).solve(
+        SolidState.zeros(model.n_nodes), np.where(top, -0.03 * L, 0.0)
+    )
     assert np.abs(state.u - static.u).max() <= 2e-5 * np.abs(static.u).max()
     r_dyn = reaction_force(model, state, face_dofs(P, 1, L), mass=dyn.mass)
     r_sta = reaction_force(model, static, face_dofs(P, 1, L))
@@ -82,7 +86,9 @@ def test_quasi_static_sequence_backward_difference_velocity():
     L = 1e-3
     P, H = box_mesh(L, L, L, 2, 2, 2)
     model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(10e6, 0.45)])
-    fixed = np.concatenate([face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0), face_dofs(P, 2, 0.0), face_dofs(P, 1, L)])
+    fixed = np.concatenate(
+        [face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0), face_dofs(P, 2, 0.0), face_dofs(P, 1, L)]
+    )
     top = np.isin(fixed, face_dofs(P, 1, L))
     solver = StaticSolver(model, fixed)
     s1, _ = solver.solve(SolidState.zeros(model.n_nodes), np.where(top, -1e-6, 0.0), t=0.01)

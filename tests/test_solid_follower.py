@@ -4,9 +4,20 @@ Newton options (modified Newton, load increments, failure report)."""
 import numpy as np
 import pytest
 
-from solid import (DeadTraction, FacetSet, FollowerPressure, Loads, NeoHookean, NewtonOptions, SolidModel,
-                   SolidState, StaticSolver, node_dofs, pardiso_available)
-from solid.simple_meshes import box_mesh, boundary_quads, select_quads
+from solid import (
+    DeadTraction,
+    FacetSet,
+    FollowerPressure,
+    Loads,
+    NeoHookean,
+    NewtonOptions,
+    SolidModel,
+    SolidState,
+    StaticSolver,
+    node_dofs,
+    pardiso_available,
+)
+from solid.simple_meshes import boundary_quads, box_mesh, select_quads
 from solid.verification import confined_compression, face_dofs, lame_cylinder
 
 G = 10e6
@@ -39,8 +50,10 @@ def test_load_stiffness_matches_finite_differences():
         xp, xm = x.ravel().copy(), x.ravel().copy()
         xp[d] += eps
         xm[d] -= eps
-        fd = -(loads.external_force(model.ndof, xp.reshape(-1, 3), False)[0]
-               - loads.external_force(model.ndof, xm.reshape(-1, 3), False)[0]) / (2 * eps)
+        fd = -(
+            loads.external_force(model.ndof, xp.reshape(-1, 3), False)[0]
+            - loads.external_force(model.ndof, xm.reshape(-1, 3), False)[0]
+        ) / (2 * eps)
         assert np.abs(fd - K[:, d]).max() <= 1e-9 * np.abs(K).max()
 
 
@@ -52,7 +65,9 @@ def test_follower_equals_dead_load_in_small_strain_limit():
     solver = StaticSolver(model, fixed)
     s0 = SolidState.zeros(model.n_nodes)
     uf = solver.solve(s0, None, Loads(pressures=(FollowerPressure(fs, np.full(fs.n_facets, p)),)))[0].u
-    ud = solver.solve(s0, None, Loads(tractions=(DeadTraction(fs, np.tile([0, -p, 0], (fs.n_facets, 1))),)))[0].u
+    ud = solver.solve(s0, None, Loads(tractions=(DeadTraction(fs, np.tile([0, -p, 0], (fs.n_facets, 1))),)))[
+        0
+    ].u
     assert np.abs(uf - ud).max() <= 3e-6 * np.abs(ud).max()
 
 
@@ -98,6 +113,7 @@ def test_modified_newton_reuses_factor_across_solves():
     (same tangent tag) performs no factorization and converges to the closed form to round-off
     (1e-12: the deformation is homogeneous, which Q1 reproduces; measured 2.2e-16)."""
     from solid.verification import confined_compression_reference
+
     mat = NeoHookean(G, 0.45)
     P, H = box_mesh(L, L, L, 2, 2, 2)
     model = SolidModel(P, H, np.zeros(len(H), int), [mat])
@@ -108,6 +124,7 @@ def test_modified_newton_reuses_factor_across_solves():
     s, i2 = solver.solve(s, np.where(top, -0.01 * L, 0.0))
     assert i1.converged and i2.converged and i2.n_factorizations == 0
     from solid import reaction_force
+
     Pyy = reaction_force(model, s, face_dofs(P, 1, L)) / L**2
     assert abs(Pyy / confined_compression_reference(mat, 0.99)[0] - 1) < 1e-12
 
@@ -120,8 +137,15 @@ def test_automatic_increments_cut_and_failure_report():
     n = 4
     P, H = box_mesh(L, L, L / n, n, n, 1)
     model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(G, 0.45)])
-    fixed = np.unique(np.concatenate([face_dofs(P, 1, 0.0, [0, 1, 2]), face_dofs(P, 1, L, [0, 1, 2]),
-                                      node_dofs(np.arange(len(P)), [2])]))
+    fixed = np.unique(
+        np.concatenate(
+            [
+                face_dofs(P, 1, 0.0, [0, 1, 2]),
+                face_dofs(P, 1, L, [0, 1, 2]),
+                node_dofs(np.arange(len(P)), [2]),
+            ]
+        )
+    )
     vals = np.where(np.isin(fixed, face_dofs(P, 1, L)), -0.5 * L, 0.0)
     s0 = SolidState.zeros(model.n_nodes)
     ref, iref = StaticSolver(model, fixed, NewtonOptions(increments=10)).solve(s0, vals)

@@ -3,7 +3,15 @@
 import numpy as np
 import pytest
 
-from solid import NeoHookean, SaintVenantKirchhoff, SolidModel, SolidState, StaticSolver, node_dofs, reaction_force
+from solid import (
+    NeoHookean,
+    SaintVenantKirchhoff,
+    SolidModel,
+    SolidState,
+    StaticSolver,
+    node_dofs,
+    reaction_force,
+)
 from solid.simple_meshes import box_mesh
 from solid.verification import face_dofs, lame_cylinder
 
@@ -52,8 +60,15 @@ def _bonded_block(nu, mean_dilatation, n=6):
     L = 1e-3
     P, H = box_mesh(L, L, L / n, n, n, 1)
     model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(G, nu)], mean_dilatation=mean_dilatation)
-    fixed = np.unique(np.concatenate([face_dofs(P, 1, 0.0, [0, 1, 2]), face_dofs(P, 1, L, [0, 1, 2]),
-                                      node_dofs(np.arange(len(P)), [2])]))
+    fixed = np.unique(
+        np.concatenate(
+            [
+                face_dofs(P, 1, 0.0, [0, 1, 2]),
+                face_dofs(P, 1, L, [0, 1, 2]),
+                node_dofs(np.arange(len(P)), [2]),
+            ]
+        )
+    )
     vals = np.where(np.isin(fixed, face_dofs(P, 1, L)), -0.03 * L, 0.0)
     state, info = StaticSolver(model, fixed).solve(SolidState.zeros(model.n_nodes), vals)
     assert info.converged
@@ -78,6 +93,7 @@ def test_scipy_fallback_matches_pardiso():
     """The scipy (SuperLU) backend gives the same Lame solution as the default backend (1e-11;
     measured 1.1e-12)."""
     from solid import NewtonOptions
+
     a = lame_cylinder(NeoHookean(G, 0.4995), 4)
     b = lame_cylinder(NeoHookean(G, 0.4995), 4, options=NewtonOptions(linear_solver="scipy"))
     assert np.abs(a.state.u - b.state.u).max() <= 1e-11 * np.abs(a.state.u).max()

@@ -71,11 +71,16 @@ def test_kernel_tangent_matches_finite_differences(material):
     for e in range(2):
         K[np.ix_(model.edofs[e], model.edofs[e])] += res.Ke[e]
     eps = 1e-6
-    Kfd = np.column_stack([
-        (model.kernel(u + eps * np.eye(model.ndof)[d], False).f_int
-         - model.kernel(u - eps * np.eye(model.ndof)[d], False).f_int) / (2 * eps)
-        for d in range(model.ndof)
-    ])
+    Kfd = np.column_stack(
+        [
+            (
+                model.kernel(u + eps * np.eye(model.ndof)[d], False).f_int
+                - model.kernel(u - eps * np.eye(model.ndof)[d], False).f_int
+            )
+            / (2 * eps)
+            for d in range(model.ndof)
+        ]
+    )
     assert np.abs(K - Kfd).max() <= 1e-9 * np.abs(K).max()  # measured 9.3e-11
     assert np.abs(K - K.T).max() <= 1e-12 * np.abs(K).max()
 
@@ -116,7 +121,9 @@ def test_confined_compression_two_layers_distorted():
     assert info.converged
 
     def mismatch(l1):
-        return confined_compression_reference(TUBE, l1)[0] - confined_compression_reference(MATRIX, 1.94 - l1)[0]
+        return (
+            confined_compression_reference(TUBE, l1)[0] - confined_compression_reference(MATRIX, 1.94 - l1)[0]
+        )
 
     l1 = brentq(mismatch, 0.9, 1.0, xtol=1e-15)
     Pyy_ref = confined_compression_reference(TUBE, l1)[0]

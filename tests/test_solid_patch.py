@@ -3,9 +3,21 @@
 import numpy as np
 import pytest
 
-from solid import (DeadTraction, FacetSet, FollowerPressure, Loads, NeoHookean, SaintVenantKirchhoff,
-                   SolidModel, SolidState, StaticSolver, enclosed_volume, nodal_reactions, node_dofs)
-from solid.simple_meshes import box_mesh, boundary_quads, select_quads
+from solid import (
+    DeadTraction,
+    FacetSet,
+    FollowerPressure,
+    Loads,
+    NeoHookean,
+    SaintVenantKirchhoff,
+    SolidModel,
+    SolidState,
+    StaticSolver,
+    enclosed_volume,
+    nodal_reactions,
+    node_dofs,
+)
+from solid.simple_meshes import boundary_quads, box_mesh, select_quads
 from solid.verification import face_dofs, lame_cylinder
 
 TUBE = SaintVenantKirchhoff(2000e6, 0.35)
@@ -49,7 +61,9 @@ def _clamped_block_with_top_load(load_kind, magnitude):
         loads = Loads(tractions=(DeadTraction(fs, np.tile(t, (fs.n_facets, 1))),))
     else:
         loads = Loads(pressures=(FollowerPressure(fs, np.full(fs.n_facets, magnitude)),))
-    state, info = StaticSolver(model, fixed).solve(SolidState.zeros(model.n_nodes), np.zeros(len(fixed)), loads)
+    state, info = StaticSolver(model, fixed).solve(
+        SolidState.zeros(model.n_nodes), np.zeros(len(fixed)), loads
+    )
     return model, state, info, loads, fixed, fs
 
 
@@ -92,7 +106,9 @@ def test_enclosed_volume_cavity_of_quarter_cylinder():
     L = model.points[:, 2].max()
     for u in (np.zeros_like(state.u), state.u):
         x = model.points + u
-        ring = np.flatnonzero((np.abs(np.hypot(*model.points[:, :2].T) - 1e-3) < 1e-12) & (model.points[:, 2] < 1e-12))
+        ring = np.flatnonzero(
+            (np.abs(np.hypot(*model.points[:, :2].T) - 1e-3) < 1e-12) & (model.points[:, 2] < 1e-12)
+        )
         ring = ring[np.argsort(np.arctan2(model.points[ring, 1], model.points[ring, 0]))]
         poly = np.vstack([[0.0, 0.0], x[ring, :2]])
         area = 0.5 * abs(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]))

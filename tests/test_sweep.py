@@ -6,7 +6,6 @@ point), so no point has a full cycle: efficiency is nan, recorded as such.
 """
 
 import csv
-import fcntl
 import math
 import re
 import socket
@@ -17,8 +16,15 @@ import pytest
 
 from orchestrator.workflows import sweep as sweep_module
 from orchestrator.workflows.cli import main
-from orchestrator.workflows.sweep import (FIGURES, SweepError, _point_lock, load_sweep, read_results,
-                                run_point, run_sweep)
+from orchestrator.workflows.sweep import (
+    FIGURES,
+    SweepError,
+    _point_lock,
+    load_sweep,
+    read_results,
+    run_point,
+    run_sweep,
+)
 
 BASE = Path("cases/default.toml").resolve()
 DRAFT = """
@@ -45,13 +51,18 @@ def test_example_sweep_file_is_valid():
 
 def test_product_and_zip_expand_in_order(tmp_path):
     """product keys outermost (file order), zip rows innermost; set applies to all points."""
-    s = load_sweep(sweep_file(tmp_path, """
+    s = load_sweep(
+        sweep_file(
+            tmp_path,
+            """
 [grid.product]
 "loading.amplitude_ratio" = [-0.005, -0.01]
 [grid.zip]
 "fluid.mu" = [1.0, 2.0, 3.0]
 "fluid.rho" = [900, 950, 1000]
-"""))
+""",
+        )
+    )
     got = [(p.scene.loading.amplitude_ratio, p.scene.fluid.mu, p.scene.fluid.rho) for p in s.points]
     assert got == [(a, m, r) for a in (-0.005, -0.01) for m, r in ((1, 900), (2, 950), (3, 1000))]
     assert all(p.scene.numerics.mesh == "draft" for p in s.points)
@@ -61,12 +72,17 @@ def test_product_and_zip_expand_in_order(tmp_path):
 def test_derived_omega_mu_and_scale_give_mu_E_and_G(tmp_path):
     """omega_mu -> mu = omega_mu / omega at each point's omega; scale multiplies E, G and mu
     (after omega_mu); nothing runs."""
-    s = load_sweep(sweep_file(tmp_path, """
+    s = load_sweep(
+        sweep_file(
+            tmp_path,
+            """
 [grid.zip]
 "loading.omega" = ["20 pi rad/s", "100 pi rad/s", "100 pi rad/s"]
 omega_mu = ["90 pi Pa", "90 pi Pa", 200.0]
 scale = [1, 10, 0.5]
-"""))
+""",
+        )
+    )
     mu = [p.scene.fluid.mu for p in s.points]
     assert mu == pytest.approx([4.5, 0.9 * 10, 200.0 / (100 * math.pi) * 0.5])
     assert [p.scene.tube.E for p in s.points] == pytest.approx([2e9, 2e10, 1e9])
@@ -76,14 +92,19 @@ scale = [1, 10, 0.5]
     assert (p.scene.fluid.mu, p.scene.tube.nu, p.scene.fluid.rho) == pytest.approx((13.5, 0.35, 970))
 
 
-@pytest.mark.parametrize("body, words", [
-    ('[grid.zip]\n"fluid.mu" = [1.0, -1]\n"fluid.rho" = [900, 900]\n',
-     ["point p0001", "fluid.mu = -1.0", "outside the valid range"]),
-    ('[grid.product]\nomega_mu = ["90 pi Pa", "-3 Pa"]\n', ["point p0001", "omega_mu = '-3 Pa'"]),
-    ('[grid.product]\n"tube.colour" = [1]\n', ["point p0000", "unknown scene key tube.colour"]),
-    ('[grid.zip]\n"fluid.mu" = [1.0, 2.0]\n"fluid.rho" = [900]\n', ["different lengths"]),
-    ('[grid.product]\nomega_mu = [100]\n"fluid.mu" = [1.0]\n', ["omega_mu and fluid.mu"]),
-])
+@pytest.mark.parametrize(
+    "body, words",
+    [
+        (
+            '[grid.zip]\n"fluid.mu" = [1.0, -1]\n"fluid.rho" = [900, 900]\n',
+            ["point p0001", "fluid.mu = -1.0", "outside the valid range"],
+        ),
+        ('[grid.product]\nomega_mu = ["90 pi Pa", "-3 Pa"]\n', ["point p0001", "omega_mu = '-3 Pa'"]),
+        ('[grid.product]\n"tube.colour" = [1]\n', ["point p0000", "unknown scene key tube.colour"]),
+        ('[grid.zip]\n"fluid.mu" = [1.0, 2.0]\n"fluid.rho" = [900]\n', ["different lengths"]),
+        ('[grid.product]\nomega_mu = [100]\n"fluid.mu" = [1.0]\n', ["omega_mu and fluid.mu"]),
+    ],
+)
 def test_invalid_points_are_rejected_before_any_run(tmp_path, capsys, body, words):
     """An invalid value at one point stops the sweep before anything runs; the message
     names the point and the key; `macfsi sweep` exits 2 ("invalid sweep file") and makes
@@ -112,13 +133,13 @@ def test_reference_study_sweep_files_are_valid():
     assert omegas == pytest.approx([w * pi for w in (20, 100, 200) for _ in range(5)], rel=tol)
     omega_mu = [p.scene.loading.omega * p.scene.fluid.mu for p in s.points]
     assert omega_mu == pytest.approx([m * pi for m in (10, 50, 90, 150, 200)] * 3, rel=tol)
-    assert {(p.scene.loading.amplitude_ratio, p.scene.numerics.fidelity) for p in s.points} \
-        == {(-0.0125, "auto")}
+    assert {(p.scene.loading.amplitude_ratio, p.scene.numerics.fidelity) for p in s.points} == {
+        (-0.0125, "auto")
+    }
 
     s = load_sweep("cases/scaling_pair.toml")
     got = [(p.scene.tube.E, p.scene.matrix.G, p.scene.fluid.mu) for p in s.points]
-    assert got == [pytest.approx((2e9, 1e7, 1.0), rel=tol),
-                   pytest.approx((1.5e9, 7.5e6, 0.75), rel=tol)]
+    assert got == [pytest.approx((2e9, 1e7, 1.0), rel=tol), pytest.approx((1.5e9, 7.5e6, 0.75), rel=tol)]
     for p in s.points:
         assert p.scene.loading.amplitude_ratio == -0.01 and p.scene.numerics.fidelity == "3d"
         assert p.scene.loading.omega == pytest.approx(100 * pi, rel=tol)
@@ -150,8 +171,14 @@ def test_unreachable_scheduler_stops_the_sweep_before_any_point(tmp_path, monkey
     calls = []
     start = time.perf_counter()
     with pytest.raises(SweepError, match=re.escape(address)) as err:
-        run_sweep(s, tmp_path / "out", progress=False, runner=lambda *a: calls.append(a),
-                  scheduler=address, connect_timeout=1.0)
+        run_sweep(
+            s,
+            tmp_path / "out",
+            progress=False,
+            runner=lambda *a: calls.append(a),
+            scheduler=address,
+            connect_timeout=1.0,
+        )
     assert "cannot connect" in str(err.value) and time.perf_counter() - start < 10
     assert calls == [] and not (tmp_path / "out").exists()
     monkeypatch.setattr(sweep_module, "CONNECT_TIMEOUT_S", 1.0)
@@ -232,13 +259,12 @@ def test_dask_cluster_gives_the_results_of_the_process_pool(product_sweep, tmp_p
 
     path, pool_out = product_sweep
     out = tmp_path / "dask"
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
-        outcome = run_sweep(load_sweep(path), out, progress=False,
-                            scheduler=cluster.scheduler_address)
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        outcome = run_sweep(load_sweep(path), out, progress=False, scheduler=cluster.scheduler_address)
         with Client(cluster.scheduler_address, set_as_default=False) as client:
-            env = client.run(lambda: [sweep_module.os.environ.get(v)
-                                      for v in sweep_module.SINGLE_THREAD_ENV])
+            env = client.run(lambda: [sweep_module.os.environ.get(v) for v in sweep_module.SINGLE_THREAD_ENV])
     assert sorted(outcome.ran) == ["p0000", "p0001"] and outcome.failed == []
     assert list(env.values()) == [["1"] * 3] * 2
     pool_rows, dask_rows = read_results(pool_out), read_results(out)
@@ -278,8 +304,7 @@ def test_rerun_into_a_directory_of_another_sweep_is_refused(product_sweep, tmp_p
 def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path):
     """coupling.max_iterations = 1 at one point (via zip) stops that run with status
     diverged; its row holds the reason, the other point finishes; exit status 1."""
-    path = sweep_file(tmp_path, '[grid.zip]\n"coupling.max_iterations" = [1, 50]\n'
-                                '"fluid.mu" = [4.5, 4.5]\n')
+    path = sweep_file(tmp_path, '[grid.zip]\n"coupling.max_iterations" = [1, 50]\n"fluid.mu" = [4.5, 4.5]\n')
     out = tmp_path / "out"
     assert main(["sweep", str(path), "--out", str(out), "--workers", "2", "--quiet"]) == 1
     rows = read_results(out)
@@ -308,9 +333,17 @@ def test_a_killed_sweep_reruns_to_completion_with_every_point_once(tmp_path):
 
     path = sweep_file(tmp_path, '[grid.product]\n"fluid.mu" = [2.0, 4.5]\n')
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "orchestrator.workflows.cli", "sweep", str(path), "--out", str(out), "--quiet"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "orchestrator.workflows.cli",
+        "sweep",
+        str(path),
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     step_file = out / "points" / "p0001" / "checkpoint" / "step.json"
 
     def checkpoint_step():
@@ -331,9 +364,11 @@ def test_a_killed_sweep_reruns_to_completion_with_every_point_once(tmp_path):
     at_kill = checkpoint_step()
     assert at_kill is not None and 2 <= at_kill < 6, f"checkpoint at step {at_kill}: not mid-run"
     history = out / "points" / "p0001" / "history.csv"
-    lines = history.read_text().splitlines()[:at_kill + 2]  # header + steps 0..at_kill
-    kept = {k: np.array([float(r[k]) if r[k] else np.nan for r in csv.DictReader(lines)])
-            for k in lines[0].split(",")}
+    lines = history.read_text().splitlines()[: at_kill + 2]  # header + steps 0..at_kill
+    kept = {
+        k: np.array([float(r[k]) if r[k] else np.nan for r in csv.DictReader(lines)])
+        for k in lines[0].split(",")
+    }
     assert list(read_results(out)) == ["p0000"]
     assert main(["sweep", str(path), "--out", str(out), "--quiet"]) == 0
     lines = (out / "results.csv").read_text().splitlines()
@@ -342,4 +377,4 @@ def test_a_killed_sweep_reruns_to_completion_with_every_point_once(tmp_path):
     h = read_history(history)
     np.testing.assert_array_equal(h["step"], np.arange(7))
     for key, before in kept.items():  # kept, not recomputed: equal wall times too
-        np.testing.assert_array_equal(h[key][:len(before)], before, err_msg=key)
+        np.testing.assert_array_equal(h[key][: len(before)], before, err_msg=key)

@@ -141,8 +141,9 @@ def qr2_filter(V: np.ndarray, limit: float, max_columns: int) -> tuple[np.ndarra
     return np.asarray(keep, dtype=int), Q[:, :m], R[:m, :m]
 
 
-def _least_squares_step(V: np.ndarray, W: np.ndarray, r: np.ndarray, options: CouplingOptions
-                        ) -> np.ndarray | None:
+def _least_squares_step(
+    V: np.ndarray, W: np.ndarray, r: np.ndarray, options: CouplingOptions
+) -> np.ndarray | None:
     """``W c`` with ``c = argmin |V c + r|`` over the QR2-filtered columns; None if none."""
     keep, Q, R = qr2_filter(V, options.filter_limit, options.max_columns)
     if keep.size == 0:
@@ -182,9 +183,11 @@ class IQNILS:
     def _reused_columns_hurt(self, v: np.ndarray, w: np.ndarray) -> bool:
         """Whether the reused columns predict the newest secant pair (residual change ``v``,
         output change ``w``) worse than this step's own columns alone."""
+
         def error(reused: bool) -> float:
             dw = self._correction(-v, reused)
             return float(np.linalg.norm(w - (0.0 if dw is None else dw)))
+
         return error(True) > error(False)
 
     def next_iterate(self, x, x_tilde):
@@ -192,11 +195,17 @@ class IQNILS:
         if self.r_prev is not None:
             v, w = r - self.r_prev, x_tilde - self.xt_prev
             growth = float(np.linalg.norm(r)) / max(float(np.linalg.norm(self.r_prev)), 1e-300)
-            if (self.used_past and growth > self.options.reuse_reset_factor
-                    and self._reused_columns_hurt(v, w)):
-                log.info("IQN-ILS: the reused columns of %d past steps made the residual grow "
-                         "%.3gx and predict worse than the step's own: dropping them",
-                         len(self.past), growth)
+            if (
+                self.used_past
+                and growth > self.options.reuse_reset_factor
+                and self._reused_columns_hurt(v, w)
+            ):
+                log.info(
+                    "IQN-ILS: the reused columns of %d past steps made the residual grow "
+                    "%.3gx and predict worse than the step's own: dropping them",
+                    len(self.past),
+                    growth,
+                )
                 self.past = []
             self.v_cols.append(v)
             self.w_cols.append(w)
@@ -219,8 +228,11 @@ class IQNILS:
         """
         if not self.used_past:
             return None
-        log.info("IQN-ILS: the estimate made with the reused columns of %d past steps is "
-                 "inadmissible: dropping them", len(self.past))
+        log.info(
+            "IQN-ILS: the estimate made with the reused columns of %d past steps is "
+            "inadmissible: dropping them",
+            len(self.past),
+        )
         self.past = []
         return self._estimate()
 
@@ -232,7 +244,7 @@ class IQNILS:
             self.w_cols.append(x_tilde - self.xt_prev)
         if self.v_cols and self.options.reuse_steps > 0:
             self.past.append((np.column_stack(self.v_cols), np.column_stack(self.w_cols)))
-            self.past = self.past[-self.options.reuse_steps:]
+            self.past = self.past[-self.options.reuse_steps :]
 
     def state(self) -> dict[str, np.ndarray]:
         out = {}
@@ -245,11 +257,9 @@ class IQNILS:
         self.past = [(np.asarray(state[f"V{i}"]), np.asarray(state[f"W{i}"])) for i in range(n)]
 
 
-ACCELERATORS: dict[str, type] = {"constant": ConstantRelaxation, "aitken": Aitken,
-                                 "iqn-ils": IQNILS}
+ACCELERATORS: dict[str, type] = {"constant": ConstantRelaxation, "aitken": Aitken, "iqn-ils": IQNILS}
 
 
 def make_accelerator(options: CouplingOptions) -> Accelerator:
     """The accelerator object for ``options.method``."""
     return ACCELERATORS[options.method](options)
-

@@ -58,8 +58,7 @@ class Measure:
 
 def measure(new: np.ndarray, old: np.ndarray) -> Measure:
     """The :class:`Measure` of a quantity that went from ``old`` to ``new``."""
-    return Measure(float(np.linalg.norm(np.asarray(new) - np.asarray(old))),
-                   float(np.linalg.norm(new)))
+    return Measure(float(np.linalg.norm(np.asarray(new) - np.asarray(old))), float(np.linalg.norm(new)))
 
 
 class Criterion(Protocol):
@@ -121,12 +120,16 @@ def _either(o: CouplingOptions) -> Criterion:
 
 #: Criterion builders by name (the scene key ``coupling.convergence``).
 CONVERGENCE: dict[str, Callable[[CouplingOptions], Criterion]] = {
-    "relative": _relative, "absolute": _absolute, "relative-or-absolute": _either}
+    "relative": _relative,
+    "absolute": _absolute,
+    "relative-or-absolute": _either,
+}
 
 #: Quantities the relative test reads (the scene key ``coupling.converge_on``).
 QUANTITY_SETS: dict[str, str] = {
     "interface": "the interface quantity x (the accelerated one) only",
-    "all": "x and every quantity the operator reports (e.g. the fluid's pressure)"}
+    "all": "x and every quantity the operator reports (e.g. the fluid's pressure)",
+}
 
 
 def make_criterion(options: CouplingOptions) -> Criterion:

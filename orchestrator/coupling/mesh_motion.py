@@ -65,8 +65,9 @@ class HarmonicExtension:
         Number of displacement components (3 for the fluid's hexahedra).
     """
 
-    def __init__(self, stiffness: sp.spmatrix, wall_ids: np.ndarray,
-                 planes: list[tuple[np.ndarray, int]], dim: int = 3) -> None:
+    def __init__(
+        self, stiffness: sp.spmatrix, wall_ids: np.ndarray, planes: list[tuple[np.ndarray, int]], dim: int = 3
+    ) -> None:
         stiffness = sp.csr_matrix(stiffness)
         self.n, self.dim, self.wall_ids = stiffness.shape[0], int(dim), np.asarray(wall_ids)
         self._parts = []
@@ -78,8 +79,11 @@ class HarmonicExtension:
                     fixed[ids] = True
             free = np.flatnonzero(~fixed)
             fixed_ids = np.flatnonzero(fixed)
-            solve = (spla.splu(stiffness[free][:, free].tocsc(), permc_spec="MMD_AT_PLUS_A").solve
-                     if free.size else None)
+            solve = (
+                spla.splu(stiffness[free][:, free].tocsc(), permc_spec="MMD_AT_PLUS_A").solve
+                if free.size
+                else None
+            )
             self._parts.append((free, fixed_ids, stiffness[free][:, fixed_ids], solve))
 
     @classmethod
@@ -96,14 +100,17 @@ class HarmonicExtension:
         if not movers:
             raise ValueError("mesh_motion 'harmonic': the case has no moving_wall patch")
         planes = []
-        for name in config.patches_with("symmetry") + config.patches_with("outlet") + config.patches_with("inlet"):
+        for name in (
+            config.patches_with("symmetry") + config.patches_with("outlet") + config.patches_with("inlet")
+        ):
             faces = mesh.patches[name]
             _, area = face_geometry(mesh.points, faces)
             n = np.abs(area).sum(axis=0)  # |.|: input patches may have either orientation
             axis = int(np.argmax(n))
             if n[axis] < (1 - 1e-9) * np.linalg.norm(n):
-                raise ValueError(f"mesh_motion 'harmonic': patch {name!r} is not a plane normal "
-                                 "to a coordinate axis")
+                raise ValueError(
+                    f"mesh_motion 'harmonic': patch {name!r} is not a plane normal to a coordinate axis"
+                )
             planes.append((np.unique(faces), axis))
         log.debug("harmonic extension: wall %r, %d planes", movers[0], len(planes))
         stiffness = hex_laplacian(np.asarray(mesh.points, float), np.asarray(mesh.cells))

@@ -107,9 +107,13 @@ class PicardResult:
     quantities: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-def solve_step(operator: Operator, x0: np.ndarray, accelerator: Accelerator,
-               options: CouplingOptions,
-               admissible: Callable[[np.ndarray], str | None] | None = None) -> PicardResult:
+def solve_step(
+    operator: Operator,
+    x0: np.ndarray,
+    accelerator: Accelerator,
+    options: CouplingOptions,
+    admissible: Callable[[np.ndarray], str | None] | None = None,
+) -> PicardResult:
     """Iterate ``x = operator(x)`` from ``x0`` until the interface residual converges.
 
     Returns the converged solid output ``x~`` (the last operator value); the caller
@@ -157,16 +161,22 @@ def solve_step(operator: Operator, x0: np.ndarray, accelerator: Accelerator,
             if why is not None:
                 strikes += halvings == 0
                 if x_last is None:
-                    raise InadmissibleIterate(f"the first iterate is inadmissible: {why}", why,
-                                              x, residuals)
+                    raise InadmissibleIterate(f"the first iterate is inadmissible: {why}", why, x, residuals)
                 if strikes >= options.inadmissible_strikes:
                     raise InadmissibleIterate(
                         f"the estimate was inadmissible in {strikes} iterations in a row "
-                        f"(iteration {k}: {why})", why, x, residuals)
+                        f"(iteration {k}: {why})",
+                        why,
+                        x,
+                        residuals,
+                    )
                 if refusals == MAX_ADMISSIBLE_HALVINGS:
                     raise InadmissibleIterate(
                         f"iterate {k} is still inadmissible after {refusals} halvings ({why})",
-                        why, x, residuals)
+                        why,
+                        x,
+                        residuals,
+                    )
                 refusals += 1
                 log.info("coupling iterate %d inadmissible (%s): halving the step", k, why)
             else:
@@ -182,26 +192,25 @@ def solve_step(operator: Operator, x0: np.ndarray, accelerator: Accelerator,
             halvings += 1
             x = x_last + 0.5 * (x - x_last)
         x_last = x
-        x_tilde, quantities = ((out.x, dict(out.quantities)) if isinstance(out, Evaluation)
-                               else (out, {}))
+        x_tilde, quantities = (out.x, dict(out.quantities)) if isinstance(out, Evaluation) else (out, {})
         measures: dict[str, Measure] = {INTERFACE: measure(x_tilde, x)}
-        measures.update({q: measure(v, reported[q]) for q, v in quantities.items()
-                         if q in reported})
+        measures.update({q: measure(v, reported[q]) for q, v in quantities.items() if q in reported})
         reported = quantities
         norm_r, rel = measures[INTERFACE].change, measures[INTERFACE].relative
         residuals.append(rel)
         first_norm = norm_r if first_norm is None else first_norm
         log.debug("coupling iteration %d: relative residual %.3e", k, rel)
         if not all(np.all(np.isfinite(v)) for v in (x_tilde, *quantities.values())):
-            raise CouplingDivergence(f"non-finite interface values at iteration {k}",
-                                     residuals)
+            raise CouplingDivergence(f"non-finite interface values at iteration {k}", residuals)
         if criterion.satisfied(measures, frozenset(quantities)):
             accelerator.end_step(x, x_tilde)
             return PicardResult(x_tilde, k, residuals, quantities)
         # A diverging iterate grows with its residual, so the absolute norm tells.
         if norm_r > options.divergence_factor * first_norm:
-            raise CouplingDivergence(f"residual norm grew {norm_r / first_norm:.3g}x in {k} "
-                                     "iterations", residuals)
+            raise CouplingDivergence(
+                f"residual norm grew {norm_r / first_norm:.3g}x in {k} iterations", residuals
+            )
         x = accelerator.next_iterate(x, x_tilde)
-    raise CouplingDivergence(f"no convergence ({criterion.describe()}) in "
-                             f"{options.max_iterations} iterations", residuals)
+    raise CouplingDivergence(
+        f"no convergence ({criterion.describe()}) in {options.max_iterations} iterations", residuals
+    )

@@ -18,5 +18,3 @@ def predict(previous: Sequence[np.ndarray], order: int) -> np.ndarray:
     if k == 1:
         return 2.0 * previous[-1] - previous[-2]
     return 3.0 * previous[-1] - 3.0 * previous[-2] + previous[-3]
-
-

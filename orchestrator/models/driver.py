@@ -50,10 +50,28 @@ STATUSES = ("finished", "closed", "diverged", "fluid_failed", "solid_failed")
 CLOSURE_LIMIT = 0.95
 
 #: The columns of ``history.csv`` of a run with fluid (both models write all of them).
-RUN_COLUMNS = ("step", "t", "omega_t", "top_displacement", "strain", "stress_avg", "p_center",
-               "v_exit", "exit_flow_rate", "cavity_volume", "fluid_work", "closure_mid", "closure_exit",
-               "strain_energy", "j_min_matrix", "j_max_matrix", "newton_iterations",
-               "coupling_iterations", "coupling_residual", "wall_time_s")
+RUN_COLUMNS = (
+    "step",
+    "t",
+    "omega_t",
+    "top_displacement",
+    "strain",
+    "stress_avg",
+    "p_center",
+    "v_exit",
+    "exit_flow_rate",
+    "cavity_volume",
+    "fluid_work",
+    "closure_mid",
+    "closure_exit",
+    "strain_energy",
+    "j_min_matrix",
+    "j_max_matrix",
+    "newton_iterations",
+    "coupling_iterations",
+    "coupling_residual",
+    "wall_time_s",
+)
 
 
 class RunFailed(RuntimeError):
@@ -159,8 +177,12 @@ def track_closure(record: dict, value: float, step: int, omega_t: float, **where
     """Keep in ``record`` the largest closure seen, with when and where."""
     if value > record.get("value", -np.inf):
         record.clear()
-        record.update(value=float(value), step=int(step), omega_t=float(omega_t),
-                      **{k: float(v) for k, v in where.items()})
+        record.update(
+            value=float(value),
+            step=int(step),
+            omega_t=float(omega_t),
+            **{k: float(v) for k, v in where.items()},
+        )
 
 
 def run_steps(model: Stepper, progress: bool = True) -> RunResult:
@@ -174,8 +196,13 @@ def run_steps(model: Stepper, progress: bool = True) -> RunResult:
     """
     scene = model.scene
     status, reason, closed_at = "finished", "", None
-    bar = tqdm(total=scene.n_steps, initial=model.step, desc=f"{scene.name} ({model.model})",
-               unit="step", disable=not progress)
+    bar = tqdm(
+        total=scene.n_steps,
+        initial=model.step,
+        desc=f"{scene.name} ({model.model})",
+        unit="step",
+        disable=not progress,
+    )
     failure: RunFailed | None = None
     try:
         while model.step < scene.n_steps:
@@ -185,13 +212,21 @@ def run_steps(model: Stepper, progress: bool = True) -> RunResult:
             finally:
                 model.timers.total += time.perf_counter() - start
             bar.update(1)
-            bar.set_postfix(cycle=f"{row['t'] / scene.period:.2f}", its=row["coupling_iterations"],
-                            res=f"{row['coupling_residual']:.1e}")
+            bar.set_postfix(
+                cycle=f"{row['t'] / scene.period:.2f}",
+                its=row["coupling_iterations"],
+                res=f"{row['coupling_residual']:.1e}",
+            )
     except CavityClosed as exc:
         status, reason, closed_at, failure = "closed", str(exc), exc.details, exc
     except CouplingDivergence as exc:
-        status, reason = "diverged", (f"coupling failed in step {model.step + 1} "
-                                      f"(t = {(model.step + 1) * scene.time_step:.6g} s): {exc}")
+        status, reason = (
+            "diverged",
+            (
+                f"coupling failed in step {model.step + 1} "
+                f"(t = {(model.step + 1) * scene.time_step:.6g} s): {exc}"
+            ),
+        )
     except FluidFailed as exc:
         log.debug("fluid failure", exc_info=True)
         status, reason = "fluid_failed", f"fluid solver failed in step {model.step + 1}: {exc}"
@@ -219,11 +254,17 @@ def summarise(model: Stepper, status: str, reason: str = "", closed_at: dict | N
     h = model.history.arrays()
     record = dict(model.closure_max)
     summary: dict = {
-        "status": status, "reason": reason, "model": model.model, "steps": int(model.step),
-        "wall_time_s": model.timers.total, "time_split_s": model.timers.split(),
+        "status": status,
+        "reason": reason,
+        "model": model.model,
+        "steps": int(model.step),
+        "wall_time_s": model.timers.total,
+        "time_split_s": model.timers.split(),
         "mean_coupling_iterations": float(np.nanmean(h["coupling_iterations"][1:]))
-        if len(h["step"]) > 1 else float("nan"),
-        "closure_max": record.pop("value", 0.0), "closure_max_at": record,
+        if len(h["step"]) > 1
+        else float("nan"),
+        "closure_max": record.pop("value", 0.0),
+        "closure_max_at": record,
         "closure_limit": CLOSURE_LIMIT,
         **({"closed_at": closed_at} if closed_at else {}),
         "pi_groups": pi_groups(model.scene).as_dict(),

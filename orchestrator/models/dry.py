@@ -19,9 +19,22 @@ from orchestrator.problem.scene import Scene, write_scene
 
 log = logging.getLogger(__name__)
 
-DRY_COLUMNS = ("step", "t", "omega_t", "top_displacement", "strain", "stress_avg",
-               "cavity_volume", "closure_mid", "closure_exit", "strain_energy", "j_min_matrix",
-               "j_max_matrix", "newton_iterations", "wall_time_s")
+DRY_COLUMNS = (
+    "step",
+    "t",
+    "omega_t",
+    "top_displacement",
+    "strain",
+    "stress_avg",
+    "cavity_volume",
+    "closure_mid",
+    "closure_exit",
+    "strain_energy",
+    "j_min_matrix",
+    "j_max_matrix",
+    "newton_iterations",
+    "wall_time_s",
+)
 
 
 @dataclass(frozen=True)
@@ -64,8 +77,11 @@ def run_dry_cell(scene: Scene, out: str | Path, progress: bool = True) -> DryRes
         if step > 0:
             state, info = cell.solve(state, step * scene.time_step)
             iterations = info.total_iterations
-        row = cell.observe(state) | {"step": step, "newton_iterations": iterations,
-                                     "wall_time_s": time.perf_counter() - t0}
+        row = cell.observe(state) | {
+            "step": step,
+            "newton_iterations": iterations,
+            "wall_time_s": time.perf_counter() - t0,
+        }
         history.append({k: row[k] for k in DRY_COLUMNS})
         stresses.append(row["stress_avg"])
         volumes.append(row["cavity_volume"])

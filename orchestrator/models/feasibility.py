@@ -119,18 +119,25 @@ class DryRamp:
             return InfeasibleScene(
                 f"{where} cannot be solved at A/H = {self.limit_ratio:.4g} (last solved at "
                 f"{self.reached_ratio:.4g}: {self.detail.splitlines()[0]}); valid here: "
-                f"|A/H| <= {abs(self.reached_ratio):.4g}", self.limit_ratio, self.kind)
+                f"|A/H| <= {abs(self.reached_ratio):.4g}",
+                self.limit_ratio,
+                self.kind,
+            )
         return InfeasibleScene(
             f"{where} closes its cavity side walls to {100 * CLOSURE_LIMIT:.0f} % at A/H = "
             f"{self.limit_ratio:.4g} (contact is not modelled); valid here: |A/H| < "
-            f"{abs(self.limit_ratio):.4g}", self.limit_ratio, self.kind)
+            f"{abs(self.limit_ratio):.4g}",
+            self.limit_ratio,
+            self.kind,
+        )
 
 
 def section_key(scene: Scene) -> str:
     """What the dry cross-section depends on: geometry, tube, matrix and mesh level (JSON)."""
     d = scene_to_dict(scene)
-    return json.dumps({k: d[k] for k in ("geometry", "tube", "matrix")}
-                      | {"mesh": scene.numerics.mesh}, sort_keys=True)
+    return json.dumps(
+        {k: d[k] for k in ("geometry", "tube", "matrix")} | {"mesh": scene.numerics.mesh}, sort_keys=True
+    )
 
 
 def dry_ramp(scene: Scene, target_ratio: float) -> DryRamp:
@@ -156,11 +163,17 @@ def dry_ramp(scene: Scene, target_ratio: float) -> DryRamp:
     a_prev, c_prev, step, n = 0.0, 0.0, FIRST_STEP, 0
 
     def stop(limit: float | None, kind: str, detail: str = "") -> DryRamp:
-        ramp = DryRamp(scene.numerics.mesh, a_prev, limit, kind, c_prev, detail, n,
-                       time.perf_counter() - start)
-        log.info("dry section ramp (%s mesh) to A/H = %g: %d increments in %.2f s, %s",
-                 ramp.mesh, target_ratio, n, ramp.wall_time_s,
-                 f"{kind} at A/H = {limit:.4g}" if kind else f"closure {c_prev:.3f}")
+        ramp = DryRamp(
+            scene.numerics.mesh, a_prev, limit, kind, c_prev, detail, n, time.perf_counter() - start
+        )
+        log.info(
+            "dry section ramp (%s mesh) to A/H = %g: %d increments in %.2f s, %s",
+            ramp.mesh,
+            target_ratio,
+            n,
+            ramp.wall_time_s,
+            f"{kind} at A/H = {limit:.4g}" if kind else f"closure {c_prev:.3f}",
+        )
         return ramp
 
     while a_prev > target_ratio:

@@ -31,9 +31,12 @@ log = logging.getLogger(__name__)
 
 def fluid_config(scene: Scene) -> CaseConfig:
     """The OpenFOAM case settings a scene implies (fluid fields kept every vtu_interval steps)."""
-    return CaseConfig(fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
-                      dt=scene.time_step, paraview_interval=scene.numerics.vtu_interval,
-                      mesh_motion="harmonic")
+    return CaseConfig(
+        fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
+        dt=scene.time_step,
+        paraview_interval=scene.numerics.vtu_interval,
+        mesh_motion="harmonic",
+    )
 
 
 def fluid_hexmesh(meshes: CellMeshes) -> HexMesh:
@@ -86,8 +89,9 @@ class FoamFluid:
             raise FluidFailed(str(exc), exc.log_path) from exc
         forces = np.zeros((self.n_interface, 3))
         forces[self.wall_to_iface] = result.point_force
-        return FluidLoads(forces, result.centre_pressure, float(result.exit_velocity[2]),
-                          result.exit_flow_rate)
+        return FluidLoads(
+            forces, result.centre_pressure, float(result.exit_velocity[2]), result.exit_flow_rate
+        )
 
     def accept(self) -> None:
         self.runner.accept()

@@ -107,8 +107,16 @@ class CoupledRun:
 
     model = "3d"
 
-    def __init__(self, scene: Scene, out: str | Path, fluid: FluidParticipant, solid: SolidParticipant,
-                 accelerator: Accelerator | None = None, resume: bool = False, vtu: bool = True):
+    def __init__(
+        self,
+        scene: Scene,
+        out: str | Path,
+        fluid: FluidParticipant,
+        solid: SolidParticipant,
+        accelerator: Accelerator | None = None,
+        resume: bool = False,
+        vtu: bool = True,
+    ):
         self.scene, self.out = scene, Path(out)
         self.fluid, self.solid = fluid, solid
         self.options = coupling_options(scene)
@@ -118,8 +126,11 @@ class CoupledRun:
         resuming = prepare_run_dir(scene, self.out, resume)
         self.history = History(self.out / HISTORY_FILE, RUN_COLUMNS, resume=resuming)
         mesh = getattr(solid, "mesh", None)
-        self.series = (VtuSeries(self.out, SOLID_SERIES, mesh.points, mesh.hexes, {"region": mesh.region})
-                       if vtu and mesh is not None and scene.numerics.vtu_interval else None)
+        self.series = (
+            VtuSeries(self.out, SOLID_SERIES, mesh.points, mesh.hexes, {"region": mesh.region})
+            if vtu and mesh is not None and scene.numerics.vtu_interval
+            else None
+        )
         if resuming:
             self._load_checkpoint()
         else:
@@ -134,8 +145,12 @@ class CoupledRun:
     def _save_checkpoint(self) -> None:
         """Everything needed to continue after this step, in one atomic file; taken before
         the participants accept, so that their restart tokens name states that exist."""
-        meta = {"step": self.step, "fluid": self.fluid.restart_token(), "fluid_work": self.fluid_work,
-                "closure_max": self.closure_max}
+        meta = {
+            "step": self.step,
+            "fluid": self.fluid.restart_token(),
+            "fluid_work": self.fluid_work,
+            "closure_max": self.closure_max,
+        }
         arrays = {f"solid_{k}": v for k, v in self.solid.restart_token().items()}
         arrays["previous"] = np.array(self.previous[-PREDICTOR_HISTORY:])
         arrays |= {f"qn_{k}": v for k, v in self.accelerator.state().items()}
@@ -146,7 +161,7 @@ class CoupledRun:
         self.step = int(meta["step"])
         self.fluid_work = float(meta["fluid_work"])
         self.closure_max = dict(meta["closure_max"])
-        self.solid.restore({k[len("solid_"):]: v for k, v in arrays.items() if k.startswith("solid_")})
+        self.solid.restore({k[len("solid_") :]: v for k, v in arrays.items() if k.startswith("solid_")})
         self.fluid.restore(meta["fluid"], self.step)
         self.previous = list(arrays["previous"])
         self.accelerator.load_state({k[3:]: v for k, v in arrays.items() if k.startswith("qn_")})
@@ -160,8 +175,10 @@ class CoupledRun:
 
     # ------------------------------------------------------------------ closure
     def _closure_text(self, c: Closure) -> str:
-        return (f"side-wall closure {100 * c.value:.1f} % >= {100 * CLOSURE_LIMIT:.0f} % "
-                f"{c.where(self.scene.geometry.tube_half_length)}")
+        return (
+            f"side-wall closure {100 * c.value:.1f} % >= {100 * CLOSURE_LIMIT:.0f} % "
+            f"{c.where(self.scene.geometry.tube_half_length)}"
+        )
 
     def _closed(self, c: Closure, step: int, t: float, stage: str, how: str) -> CavityClosed:
         """The ``closed`` failure: where and when the walls reach the limit, and how we know.
@@ -170,14 +187,23 @@ class CoupledRun:
         estimate of the step); the headline gives the limit when ``c`` is an estimate.
         """
         omega_t = self.scene.loading.omega * t
-        details = {"closure": c.value, "step": step, "omega_t": omega_t, "x": c.x, "y": c.y,
-                   "z": c.z, "stage": stage}
+        details = {
+            "closure": c.value,
+            "step": step,
+            "omega_t": omega_t,
+            "x": c.x,
+            "y": c.y,
+            "z": c.z,
+            "stage": stage,
+        }
         reached = c.value if stage == "converged" else CLOSURE_LIMIT
         return CavityClosed(
             f"cavity side walls {c.where(self.scene.geometry.tube_half_length)} reach "
             f"{100 * reached:.0f} % closure at omega t = {omega_t:.3f} rad (step {step}, "
             f"t = {t:.6g} s): {how}; contact is not modelled (the run stops at "
-            f"{100 * CLOSURE_LIMIT:.0f} % closure)", details)
+            f"{100 * CLOSURE_LIMIT:.0f} % closure)",
+            details,
+        )
 
     def _predictor(self) -> np.ndarray:
         """The first iterate: the highest extrapolation order whose wall is below the limit."""
@@ -186,12 +212,21 @@ class CoupledRun:
             c = self.solid.side_wall_closure(x0)
             if c.value < CLOSURE_LIMIT:
                 if order < self.options.predictor_order:
-                    log.info("step %d: predictor order %d (higher orders extrapolate the side "
-                             "walls to >= %.0f %% closure)", self.step + 1, order,
-                             100 * CLOSURE_LIMIT)
+                    log.info(
+                        "step %d: predictor order %d (higher orders extrapolate the side "
+                        "walls to >= %.0f %% closure)",
+                        self.step + 1,
+                        order,
+                        100 * CLOSURE_LIMIT,
+                    )
                 return x0
-        raise self._closed(c, self.step, self.step * self.scene.time_step, "predictor",
-                           f"the last accepted step is at {100 * c.value:.0f} %")
+        raise self._closed(
+            c,
+            self.step,
+            self.step * self.scene.time_step,
+            "predictor",
+            f"the last accepted step is at {100 * c.value:.0f} %",
+        )
 
     # ------------------------------------------------------------------ one step
     @staticmethod
@@ -241,12 +276,17 @@ class CoupledRun:
         except InadmissibleIterate as exc:
             last = refused[-1]
             raise self._closed(
-                last, self.step + 1, t_next, "coupling",
+                last,
+                self.step + 1,
+                t_next,
+                "coupling",
                 f"the coupling's estimate of the step closes them to {100 * last.value:.0f} % "
-                f"({exc}); the fluid mesh was not moved there") from exc
+                f"({exc}); the fluid mesh was not moved there",
+            ) from exc
         if refused:
-            log.info("step %d: %d coupling iterates held back at the closure limit",
-                     self.step + 1, len(refused))
+            log.info(
+                "step %d: %d coupling iterates held back at the closure limit", self.step + 1, len(refused)
+            )
         x_new = result.x.reshape(-1, 3)
         loads: FluidLoads = trial["fluid"]
         # Work of the wall on the fluid: -(mean force of the fluid on the wall) . (wall motion).
@@ -259,10 +299,12 @@ class CoupledRun:
         # fluid state exists.
         self.solid.accept()
         c = self.solid.side_wall_closure(x_new)
-        track_closure(self.closure_max, c.value, self.step, self.scene.loading.omega * t_next,
-                      x=c.x, y=c.y, z=c.z)
-        row = self._record(loads, trial["newton"], result.residuals, result.iterations,
-                           time.perf_counter() - start)
+        track_closure(
+            self.closure_max, c.value, self.step, self.scene.loading.omega * t_next, x=c.x, y=c.y, z=c.z
+        )
+        row = self._record(
+            loads, trial["newton"], result.residuals, result.iterations, time.perf_counter() - start
+        )
         self._save_checkpoint()
         self.fluid.accept()
         if c.value >= CLOSURE_LIMIT:
@@ -271,12 +313,19 @@ class CoupledRun:
 
     def _record(self, fluid: FluidLoads | None, newton: int, residuals, iterations, wall_time) -> dict:
         row = self.solid.observe() | {
-            "step": self.step, "newton_iterations": newton, "coupling_iterations": iterations,
-            "coupling_residual": residuals[-1], "wall_time_s": wall_time,
-            "fluid_work": self.fluid_work}
+            "step": self.step,
+            "newton_iterations": newton,
+            "coupling_iterations": iterations,
+            "coupling_residual": residuals[-1],
+            "wall_time_s": wall_time,
+            "fluid_work": self.fluid_work,
+        }
         if fluid is not None:
-            row |= {"p_center": fluid.centre_pressure, "v_exit": fluid.exit_velocity,
-                    "exit_flow_rate": fluid.exit_flow_rate}
+            row |= {
+                "p_center": fluid.centre_pressure,
+                "v_exit": fluid.exit_velocity,
+                "exit_flow_rate": fluid.exit_flow_rate,
+            }
         self.history.append({k: row.get(k) for k in RUN_COLUMNS})
         if self.series is not None and self.step % self.scene.numerics.vtu_interval == 0:
             self.series.write(self.step, row["t"], self.solid.point_data())
@@ -291,8 +340,9 @@ class CoupledRun:
         return run_steps(self, progress)
 
 
-def openfoam_run(scene: Scene, out: str | Path, resume: bool = False,
-                 existing_case: bool = False) -> CoupledRun:
+def openfoam_run(
+    scene: Scene, out: str | Path, resume: bool = False, existing_case: bool = False
+) -> CoupledRun:
     """The coupled run of ``scene`` with OpenFOAM and the finite-strain solid cell.
 
     ``existing_case``: ``out`` was made by :func:`write_case_dir`; its fluid case is used
@@ -310,8 +360,9 @@ def openfoam_run(scene: Scene, out: str | Path, resume: bool = False,
     return CoupledRun(scene, out, fluid, solid, resume=resume)
 
 
-def run_coupled(scene: Scene, out: str | Path, resume: bool = False, progress: bool = True,
-                existing_case: bool = False) -> RunResult:
+def run_coupled(
+    scene: Scene, out: str | Path, resume: bool = False, progress: bool = True, existing_case: bool = False
+) -> RunResult:
     """Run (or resume) the coupled simulation of ``scene`` in ``out`` (OpenFOAM + solid)."""
     return openfoam_run(scene, out, resume, existing_case).run(progress)
 

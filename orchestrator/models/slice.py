@@ -84,8 +84,17 @@ logging.getLogger("skfem").setLevel(logging.WARNING)
 #: Bump when the section computation changes: cached tables of other versions are rebuilt.
 TABLE_VERSION = 5
 #: Section table fields (per unit length of the quarter section, SI).
-FIELDS = ("area", "force", "axial_force", "energy", "conductance", "phi_center", "closure",
-          "theta_min", "theta_max")
+FIELDS = (
+    "area",
+    "force",
+    "axial_force",
+    "energy",
+    "conductance",
+    "phi_center",
+    "closure",
+    "theta_min",
+    "theta_max",
+)
 #: Fields whose axial-strain derivative is tabulated too (generalized plane strain).
 AXIAL_FIELDS = ("area", "force", "axial_force", "conductance", "phi_center", "closure")
 #: Axial strain of the finite-difference derivatives (the response is linear at this size).
@@ -133,16 +142,23 @@ class CrossSectionModel:
         self.model = SolidModel(m.points, m.hexes, m.region, materials(scene))
         n = self.model.n_nodes
         self.top_dofs = node_dofs(m.nodes("top"), [1])
-        fixed = [node_dofs(m.nodes("bottom"), [1]), node_dofs(m.nodes("symmetry_x"), [0]),
-                 node_dofs(m.nodes("outer"), [0]), node_dofs(np.arange(n), [2]), self.top_dofs]
+        fixed = [
+            node_dofs(m.nodes("bottom"), [1]),
+            node_dofs(m.nodes("symmetry_x"), [0]),
+            node_dofs(m.nodes("outer"), [0]),
+            node_dofs(np.arange(n), [2]),
+            self.top_dofs,
+        ]
         self.fixed = np.unique(np.concatenate(fixed))
         self._top_mask = np.isin(self.fixed, self.top_dofs)
         # generalized plane strain: the face z = thickness moves by eps * thickness along z
         self.back_dofs = node_dofs(np.arange(len(meshes.plane_ids), n), [2])
         self._back_mask = np.isin(self.fixed, self.back_dofs)
-        self.solver = StaticSolver(self.model, self.fixed,
-                                   NewtonOptions(follower_stiffness="full", max_cuts=4,
-                                                 linear_solver="scipy"))  # tiny systems
+        self.solver = StaticSolver(
+            self.model,
+            self.fixed,
+            NewtonOptions(follower_stiffness="full", max_cuts=4, linear_solver="scipy"),
+        )  # tiny systems
         self.wall = FacetSet.from_quads(self.model, m.facets["interface"])
         self.length = meshes.thickness
 
@@ -179,8 +195,9 @@ class CrossSectionModel:
     def initial_state(self) -> SolidState:
         return SolidState.zeros(self.model.n_nodes)
 
-    def solve(self, start: SolidState, v: float, p: float, start_p: float | None = None,
-              eps: float = 0.0) -> SectionState:
+    def solve(
+        self, start: SolidState, v: float, p: float, start_p: float | None = None, eps: float = 0.0
+    ) -> SectionState:
         """Equilibrium at top displacement ``v`` (m), cavity pressure ``p`` (Pa) and axial
         strain ``eps`` (1; 0 is plane strain), continued from ``start`` (in equilibrium with
         ``start_p``).
@@ -192,8 +209,9 @@ class CrossSectionModel:
         """
         values = np.where(self._top_mask, v, 0.0) + np.where(self._back_mask, eps * self.length, 0.0)
         loads = self._loads(p)
-        state, info = self.solver.solve(start, values, loads,
-                                        start_loads=self._loads(start_p if start_p is not None else 0.0))
+        state, info = self.solver.solve(
+            start, values, loads, start_loads=self._loads(start_p if start_p is not None else 0.0)
+        )
         if not info.converged:
             raise SolidFailed(f"section solve at v = {v:.4g} m, p = {p:.4g} Pa: {info.message}")
         return SectionState(state, self.observe(state, p))
@@ -212,10 +230,17 @@ class CrossSectionModel:
         closure = float(np.max(-u[self._side_solid, 0] / self._side_x))
         k, phi_center = self.duct(u[self._wall_solid, :2])
         theta = jacobian_range(self.model, state)[MATRIX]
-        return {"area": area, "force": force, "axial_force": axial,
-                "energy": strain_energy(self.model, state) / L,
-                "conductance": k, "phi_center": phi_center, "closure": closure,
-                "theta_min": theta["min_theta"], "theta_max": theta["max_theta"]}
+        return {
+            "area": area,
+            "force": force,
+            "axial_force": axial,
+            "energy": strain_energy(self.model, state) / L,
+            "conductance": k,
+            "phi_center": phi_center,
+            "closure": closure,
+            "theta_min": theta["min_theta"],
+            "theta_max": theta["max_theta"],
+        }
 
     def duct(self, wall_displacement: np.ndarray) -> tuple[float, float]:
         """Conductance ``k = int phi dA`` (m^4) and ``phi`` on the axis (m^2) of the deformed cavity.
@@ -256,8 +281,14 @@ class SectionTable:
     _splines: dict = field(default_factory=dict, repr=False)
 
     @classmethod
-    def build(cls, section: CrossSectionModel, v_max: float, p_max: float,
-              n_v: int | None = None, n_p: int | None = None) -> SectionTable:
+    def build(
+        cls,
+        section: CrossSectionModel,
+        v_max: float,
+        p_max: float,
+        n_v: int | None = None,
+        n_p: int | None = None,
+    ) -> SectionTable:
         """Solve every grid point, continuing along v at p = 0 and from there along +-p
         (``n_v`` x ``n_p`` points; default :data:`N_DISPLACEMENT` x :data:`N_PRESSURE`)."""
         start = time.perf_counter()
@@ -284,7 +315,7 @@ class SectionTable:
                         stretched = section.solve(sec.state, vi, p[j], p[j], eps=AXIAL_STEP)
                     except SolidFailed as exc:
                         log.info("section table: %s", exc)
-                        failed[i, list(order)[list(order).index(j):]] = True
+                        failed[i, list(order)[list(order).index(j) :]] = True
                         break
                     state, p_prev = sec.state, p[j]
                     for name in FIELDS:
@@ -309,8 +340,15 @@ class SectionTable:
 
     def save(self, path: Path, key: str) -> None:
         tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, v=self.v, p=self.p, failed=self.failed, key=key, build_time_s=self.build_time_s,
-                 **{f"value_{k}": a for k, a in self.values.items()})
+        np.savez(
+            tmp,
+            v=self.v,
+            p=self.p,
+            failed=self.failed,
+            key=key,
+            build_time_s=self.build_time_s,
+            **{f"value_{k}": a for k, a in self.values.items()},
+        )
         os.replace(tmp, path)
 
     @classmethod
@@ -320,7 +358,7 @@ class SectionTable:
             with np.load(path) as d:
                 if str(d["key"]) != key:
                     return None
-                values = {k[len("value_"):]: d[k] for k in d.files if k.startswith("value_")}
+                values = {k[len("value_") :]: d[k] for k in d.files if k.startswith("value_")}
                 return cls(d["v"], d["p"], values, d["failed"], float(d["build_time_s"]))
         except (OSError, KeyError, ValueError):
             return None
@@ -335,7 +373,7 @@ def _fill_failed(values: dict[str, np.ndarray], failed: np.ndarray) -> None:
         for i in range(len(failed)):
             ok = np.flatnonzero(~failed[i])
             if ok.size == 0:
-                i0, i1 = (rows_ok[-2:] if len(rows_ok) > 1 else (rows_ok[-1],) * 2)
+                i0, i1 = rows_ok[-2:] if len(rows_ok) > 1 else (rows_ok[-1],) * 2
                 slope = (a[i1] - a[i0]) / (i1 - i0) if i1 != i0 else 0.0
                 a[i] = a[i1] + slope * (i - i1)
                 continue
@@ -364,8 +402,9 @@ class Stations:
         return 0.5 * (np.concatenate([[0.0], h]) + np.concatenate([h, [0.0]]))
 
 
-def axial_strains(table: SectionTable, lengths: np.ndarray, v: float, p: np.ndarray,
-                  derivatives: bool = False):
+def axial_strains(
+    table: SectionTable, lengths: np.ndarray, v: float, p: np.ndarray, derivatives: bool = False
+):
     """Axial strain of each station (1), generalized plane strain along the tube.
 
     The cell's lateral faces carry no axial shear and the exit and z = 0 are held in z, so
@@ -387,15 +426,16 @@ def axial_strains(table: SectionTable, lengths: np.ndarray, v: float, p: np.ndar
         return eps
     dF = table("axial_force", v, p, 1) - a0 - p * table("area", v, p, 1)
     dS = table("d_axial_force", v, p, 1) - da - p * table("d_area", v, p, 1)
-    dU = lengths * (dF * S - F * dS) / S ** 2
-    dW = -lengths * dS / S ** 2
+    dU = lengths * (dF * S - F * dS) / S**2
+    dW = -lengths * dS / S**2
     g = (dU - T * dW) / W
     c = -(dF + eps * dS) / S
     return eps, c, g, S
 
 
-def section_values(table: SectionTable, v: float, p: np.ndarray, eps: np.ndarray | None,
-                   name: str, dp: int = 0) -> np.ndarray:
+def section_values(
+    table: SectionTable, v: float, p: np.ndarray, eps: np.ndarray | None, name: str, dp: int = 0
+) -> np.ndarray:
     """``name`` (or its ``dp``-th p-derivative at fixed ``eps``) at the stations' states;
     ``eps`` None: plane strain."""
     value = table(name, v, p, dp)
@@ -404,14 +444,24 @@ def section_values(table: SectionTable, v: float, p: np.ndarray, eps: np.ndarray
     if name in AXIAL_FIELDS:
         value = value + table(f"d_{name}", v, p, dp) * eps
     elif name == "energy" and dp == 0:  # dw/deps = N + p a', d2w/deps2 = N'
-        value = value + (table("axial_force", v, p) + p * table("d_area", v, p)) * eps \
-            + 0.5 * table("d_axial_force", v, p) * eps ** 2
+        value = (
+            value
+            + (table("axial_force", v, p) + p * table("d_area", v, p)) * eps
+            + 0.5 * table("d_axial_force", v, p) * eps**2
+        )
     return value
 
 
-def flow_step(table: SectionTable, stations: Stations, v: float, area_old: np.ndarray,
-              p_guess: np.ndarray, dt: float, mu: float,
-              axial: bool = True) -> tuple[np.ndarray, np.ndarray | None, int]:
+def flow_step(
+    table: SectionTable,
+    stations: Stations,
+    v: float,
+    area_old: np.ndarray,
+    p_guess: np.ndarray,
+    dt: float,
+    mu: float,
+    axial: bool = True,
+) -> tuple[np.ndarray, np.ndarray | None, int]:
     """Backward-Euler step of ``d a/dt + dq/dz = 0`` for the nodal pressures (Pa).
 
     Finite volumes: ``r_i = L_i (a_i - a_i^n) / dt + q_i - q_(i-1)`` with the segment flows
@@ -432,8 +482,7 @@ def flow_step(table: SectionTable, stations: Stations, v: float, area_old: np.nd
     p = np.append(p_guess[:n], 0.0)
     scale = None
     for it in range(1, NEWTON_MAX + 1):
-        eps, c, g, S = (axial_strains(table, L, v, p, derivatives=True) if axial
-                        else (None, None, None, None))
+        eps, c, g, S = axial_strains(table, L, v, p, derivatives=True) if axial else (None, None, None, None)
         a = section_values(table, v, p, eps, "area")
         k = section_values(table, v, p, eps, "conductance")
         da = section_values(table, v, p, eps, "area", dp=1)
@@ -442,21 +491,24 @@ def flow_step(table: SectionTable, stations: Stations, v: float, area_old: np.nd
         q = -kbar * grad / mu
         r = L[:n] * (a[:n] - area_old[:n]) / dt + q - np.concatenate([[0.0], q[:-1]])
         # dq_s/dp_s, dq_s/dp_s+1 and dq_s/dk_s = dq_s/dk_s+1
-        ql, qr, qk = (-0.5 * dk[:-1] * grad + kbar / h) / mu, (-0.5 * dk[1:] * grad - kbar / h) / mu, \
-            -0.5 * grad / mu
+        ql, qr, qk = (
+            (-0.5 * dk[:-1] * grad + kbar / h) / mu,
+            (-0.5 * dk[1:] * grad - kbar / h) / mu,
+            -0.5 * grad / mu,
+        )
         band = np.zeros((3, n))  # tridiagonal dr_i/dp_j at fixed eps (upper, diagonal, lower)
         band[0, 1:], band[1], band[2, :-1] = qr[:-1], L[:n] * da[:n] / dt + ql - np.r_[0.0, qr[:-1]], -ql[:-1]
         if axial:
             # dr_i/deps_m (m = i-1, i, i+1; n x (n+1)) through a and k, times deps/dp
             ae, ke = table("d_area", v, p), table("d_conductance", v, p)
             e_diag = L[:n] * ae[:n] / dt + (qk - np.r_[0.0, qk[:-1]]) * ke[:n]
-            e_up = qk * ke[1:]                      # dr_i/deps_i+1, i = 0..n-1
-            e_low = -qk[:-1] * ke[:n - 1]           # dr_i/deps_i-1, i = 1..n-1
+            e_up = qk * ke[1:]  # dr_i/deps_i+1, i = 0..n-1
+            e_low = -qk[:-1] * ke[: n - 1]  # dr_i/deps_i-1, i = 1..n-1
             band[1] += e_diag * c[:n]
             band[0, 1:] += e_up[:-1] * c[1:n]
-            band[2, :-1] += e_low * c[:n - 1]
+            band[2, :-1] += e_low * c[: n - 1]
             s = 1.0 / S
-            u = e_diag * s[:n] + e_up * s[1:] + np.r_[0.0, e_low * s[:n - 1]]
+            u = e_diag * s[:n] + e_up * s[1:] + np.r_[0.0, e_low * s[: n - 1]]
             y = scipy.linalg.solve_banded((1, 1), band, np.column_stack([-r, u]))
             dp = y[:, 0] - y[:, 1] * (g[:n] @ y[:, 0]) / (1.0 + g[:n] @ y[:, 1])
         else:
@@ -465,17 +517,21 @@ def flow_step(table: SectionTable, stations: Stations, v: float, area_old: np.nd
         scale = scale or max(np.abs(p).max(), 1e-30)
         if np.abs(dp).max() <= NEWTON_TOL * max(scale, np.abs(p).max()):
             return p, (axial_strains(table, L, v, p) if axial else None), it
-    raise FluidFailed(f"lubrication Newton did not converge in {NEWTON_MAX} iterations "
-                       f"(last correction {np.abs(dp).max():.3g} Pa)")
+    raise FluidFailed(
+        f"lubrication Newton did not converge in {NEWTON_MAX} iterations "
+        f"(last correction {np.abs(dp).max():.3g} Pa)"
+    )
 
 
 # --------------------------------------------------------------------------- the run
 def check_slice_scene(scene: Scene) -> None:
     """Refuse what the slice model cannot represent (before any work)."""
     if scene.numerics.solid_dynamics != "quasi-static":
-        raise SceneError("numerics.solid_dynamics = 'dynamic' is not available with "
-                         "numerics.fidelity = 'slice' (the slice model is quasi-static); use "
-                         "numerics.fidelity = '3d' or 'auto'")
+        raise SceneError(
+            "numerics.solid_dynamics = 'dynamic' is not available with "
+            "numerics.fidelity = 'slice' (the slice model is quasi-static); use "
+            "numerics.fidelity = '3d' or 'auto'"
+        )
 
 
 def estimate_peak_pressure(scene: Scene, section: CrossSectionModel, v_max: float) -> float:
@@ -494,7 +550,7 @@ def estimate_peak_pressure(scene: Scene, section: CrossSectionModel, v_max: floa
     omega, L = scene.loading.omega, scene.geometry.tube_half_length
     k = min(s0.values["conductance"], s1.values["conductance"])
     rate = loss / abs(v_max) * 0.5 * abs(scene.amplitude) * omega  # max |da/dt|
-    p_lub = scene.fluid.mu * rate * L ** 2 / (2.0 * k)
+    p_lub = scene.fluid.mu * rate * L**2 / (2.0 * k)
     p_lock = loss / compliance if compliance > 0 else math.inf
     return float(min(p_lub, p_lock))
 
@@ -511,8 +567,7 @@ class SliceRun:
         self.scene = scene
         # The slice model neglects inertia and 3D end effects: say so where the groups do.
         choice = choose_fidelity(scene)
-        self.warnings = [f"outside the slice model's range: {r}" for r in choice.reasons[:3]
-                         if ">" in r]
+        self.warnings = [f"outside the slice model's range: {r}" for r in choice.reasons[:3] if ">" in r]
         for w in self.warnings:
             log.warning("%s", w)
         self.out = Path(out)
@@ -522,9 +577,11 @@ class SliceRun:
         self.stations = Stations(self.meshes.z)
         # what the section table depends on (its pressure range grows as a run needs)
         d = scene_to_dict(scene)
-        self.key = json.dumps({k: d[k] for k in ("geometry", "tube", "matrix")} | {
-            "mesh": scene.numerics.mesh, "amplitude": scene.amplitude, "version": TABLE_VERSION},
-            sort_keys=True)
+        self.key = json.dumps(
+            {k: d[k] for k in ("geometry", "tube", "matrix")}
+            | {"mesh": scene.numerics.mesh, "amplitude": scene.amplitude, "version": TABLE_VERSION},
+            sort_keys=True,
+        )
         resuming = prepare_run_dir(scene, self.out, resume)
         self.history = History(self.out / HISTORY_FILE, RUN_COLUMNS, resume=resuming)
         self.table = self._table(grow=0)
@@ -552,16 +609,25 @@ class SliceRun:
         if table is None:
             t0 = time.perf_counter()
             v_max = self.scene.amplitude
-            p_max = PRESSURE_MARGIN * 2.0 ** grow * max(
-                estimate_peak_pressure(self.scene, self.section, v_max), 1e-6 * self.scene.matrix.G)
+            p_max = (
+                PRESSURE_MARGIN
+                * 2.0**grow
+                * max(estimate_peak_pressure(self.scene, self.section, v_max), 1e-6 * self.scene.matrix.G)
+            )
             table = SectionTable.build(self.section, v_max, p_max)
             elapsed = time.perf_counter() - t0
             self.timers.solid += elapsed
             if grow == 0:  # a table grown within a step counts in that step's time
                 self.timers.total += elapsed
             table.save(path, self.key)
-            log.info("section table %d x %d, |p| <= %.4g Pa, in %.2f s (%d failed points)",
-                     len(table.v), len(table.p), p_max, table.build_time_s, table.failed.sum())
+            log.info(
+                "section table %d x %d, |p| <= %.4g Pa, in %.2f s (%d failed points)",
+                len(table.v),
+                len(table.p),
+                p_max,
+                table.build_time_s,
+                table.failed.sum(),
+            )
         return table
 
     # ------------------------------------------------------------------ steps
@@ -575,27 +641,44 @@ class SliceRun:
         try:
             for grow in range(MAX_TABLE_GROWTHS + 1):
                 area_old = section_values(self.table, v0, p, eps, "area")
-                p1, eps1, its = flow_step(self.table, self.stations, v1, area_old, p, dt,
-                                          scene.fluid.mu, axial=GENERALIZED_PLANE_STRAIN)
+                p1, eps1, its = flow_step(
+                    self.table,
+                    self.stations,
+                    v1,
+                    area_old,
+                    p,
+                    dt,
+                    scene.fluid.mu,
+                    axial=GENERALIZED_PLANE_STRAIN,
+                )
                 if np.abs(p1).max() <= self.table.p[-1]:
                     break
                 if grow == MAX_TABLE_GROWTHS:
-                    raise FluidFailed(f"pressure {np.abs(p1).max():.4g} Pa leaves the section table "
-                                      f"(|p| <= {self.table.p[-1]:.4g} Pa) after "
-                                      f"{MAX_TABLE_GROWTHS} enlargements")
-                log.info("step %d: |p| = %.4g Pa leaves the section table; enlarging it",
-                         self.step + 1, np.abs(p1).max())
+                    raise FluidFailed(
+                        f"pressure {np.abs(p1).max():.4g} Pa leaves the section table "
+                        f"(|p| <= {self.table.p[-1]:.4g} Pa) after "
+                        f"{MAX_TABLE_GROWTHS} enlargements"
+                    )
+                log.info(
+                    "step %d: |p| = %.4g Pa leaves the section table; enlarging it",
+                    self.step + 1,
+                    np.abs(p1).max(),
+                )
                 self.table = self._table(grow + 1)
         except FluidFailed as exc:
             if level == MAX_SUBSTEP_LEVELS:
-                raise FluidFailed(f"{exc} (also in steps of dt / {2 ** level})") from exc
+                raise FluidFailed(f"{exc} (also in steps of dt / {2**level})") from exc
             log.info("step %d: %s; splitting the step", self.step + 1, exc)
             p_half, eps_half, its_a = self._flow(t0, dt / 2, p, eps, level + 1)
             p1, eps1, its_b = self._flow(t0 + dt / 2, dt / 2, p_half, eps_half, level + 1)
             return p1, eps1, its_a + its_b
         eps1 = eps1 if eps1 is not None else np.zeros_like(p1)
-        self._check_closure(section_values(self.table, v0, p, eps, "closure"),
-                            section_values(self.table, v1, p1, eps1, "closure"), t0, dt)
+        self._check_closure(
+            section_values(self.table, v0, p, eps, "closure"),
+            section_values(self.table, v1, p1, eps1, "closure"),
+            t0,
+            dt,
+        )
         return p1, eps1, its
 
     def advance(self) -> dict:
@@ -631,28 +714,43 @@ class SliceRun:
         worst = int(np.argmax(closure))
         track_closure(self.closure_max, closure[worst], self.step, scene.loading.omega * t, z=z[worst])
         row = {
-            "step": self.step, "t": t, "omega_t": scene.loading.omega * t,
-            "top_displacement": v, "strain": v / (0.5 * g.cell_height),
+            "step": self.step,
+            "t": t,
+            "omega_t": scene.loading.omega * t,
+            "top_displacement": v,
+            "strain": v / (0.5 * g.cell_height),
             "stress_avg": float(np.sum(L * val["force"])) / (0.5 * g.cell_width * g.tube_half_length),
             "p_center": float(p[0]),
             # axial velocity on the axis of the exit section: u = q phi(0, 0) / k
             "v_exit": q_exit * float(val["phi_center"][-1] / val["conductance"][-1]),
-            "exit_flow_rate": q_exit, "cavity_volume": float(np.sum(L * val["area"])),
+            "exit_flow_rate": q_exit,
+            "cavity_volume": float(np.sum(L * val["area"])),
             "fluid_work": self.fluid_work,
             "closure_mid": float(np.interp(0.5 * g.tube_half_length, z, closure)),
             "closure_exit": float(closure[-1]),
             "strain_energy": float(np.sum(L * val["energy"])),
-            "j_min_matrix": float(val["theta_min"].min()), "j_max_matrix": float(val["theta_max"].max()),
-            "newton_iterations": 0, "coupling_iterations": its, "coupling_residual": 0.0,
+            "j_min_matrix": float(val["theta_min"].min()),
+            "j_max_matrix": float(val["theta_max"].max()),
+            "newton_iterations": 0,
+            "coupling_iterations": its,
+            "coupling_residual": 0.0,
             "wall_time_s": wall_time,
         }
         self.history.append(row)
         return row
 
     def _save_checkpoint(self) -> None:
-        save_checkpoint(self.out, {"p": self.p, "eps": self.eps},
-                        {"step": self.step, "exit_flow": self.exit_flow, "fluid_work": self.fluid_work,
-                         "closure_max": self.closure_max, "wall_time_s": self.timers.total})
+        save_checkpoint(
+            self.out,
+            {"p": self.p, "eps": self.eps},
+            {
+                "step": self.step,
+                "exit_flow": self.exit_flow,
+                "fluid_work": self.fluid_work,
+                "closure_max": self.closure_max,
+                "wall_time_s": self.timers.total,
+            },
+        )
 
     def _check_closure(self, before: np.ndarray, after: np.ndarray, t0: float, dt: float) -> None:
         """Stop before a (sub)step in which a side wall reaches :data:`CLOSURE_LIMIT`; the
@@ -670,18 +768,28 @@ class SliceRun:
             f"cavity side walls reach {100 * CLOSURE_LIMIT:.0f} % closure at "
             f"z = {1e3 * z:.3g} mm, omega t = {omega_t:.3f} rad (in step {self.step + 1}); "
             f"contact is not modelled. The {self.step + 1} states before are kept",
-            {"closure": CLOSURE_LIMIT, "step": self.step + 1, "omega_t": omega_t, "z": z,
-             "stage": "within step"})
+            {
+                "closure": CLOSURE_LIMIT,
+                "step": self.step + 1,
+                "omega_t": omega_t,
+                "z": z,
+                "stage": "within step",
+            },
+        )
 
     def summary_extra(self) -> dict:
         t = self.table
         extra: dict = {
-            "slice": {"stations": len(self.stations.z), "table_shape": list(t.failed.shape),
-                      "table_pressure_range": [float(t.p[0]), float(t.p[-1])],
-                      "table_failed_points": int(t.failed.sum()),
-                      "table_build_time_s": t.build_time_s,
-                      "section_solid_hexes": len(self.meshes.solid.hexes),
-                      "section_cavity_quads": int((self.meshes.plane.region == CAVITY).sum())}}
+            "slice": {
+                "stations": len(self.stations.z),
+                "table_shape": list(t.failed.shape),
+                "table_pressure_range": [float(t.p[0]), float(t.p[-1])],
+                "table_failed_points": int(t.failed.sum()),
+                "table_build_time_s": t.build_time_s,
+                "section_solid_hexes": len(self.meshes.solid.hexes),
+                "section_cavity_quads": int((self.meshes.plane.region == CAVITY).sum()),
+            }
+        }
         if self.warnings:
             extra["warnings"] = self.warnings
         return extra

@@ -81,14 +81,16 @@ def side_wall_nodes(meshes: CellMeshes) -> NDArray[np.int64]:
     excluding the cavity end.
     """
     pts = meshes.solid.points[meshes.solid_interface_nodes]
-    (x_split, y_split), = meshes.section.side(np.array([1.0]))[0]
+    ((x_split, y_split),) = meshes.section.side(np.array([1.0]))[0]
     tol = 1e-9 * max(meshes.section.cavity_half_height, meshes.section.half_gap)
     below = pts[:, 1] < y_split - tol
     at_split = (np.abs(pts[:, 1] - y_split) <= tol) & (pts[:, 0] >= x_split - tol)
     side = np.flatnonzero(below | at_split)
     if side.size == 0 or np.any(pts[side, 0] <= tol):
-        raise RuntimeError("side_wall_nodes: no side-wall nodes with x > 0 found; "
-                           "the mesh does not have the expected topology")
+        raise RuntimeError(
+            "side_wall_nodes: no side-wall nodes with x > 0 found; "
+            "the mesh does not have the expected topology"
+        )
     return side
 
 
@@ -169,8 +171,9 @@ class SolidCell:
         values[self._top_mask] = self.scene.top_displacement(t)
         return values
 
-    def solve(self, state: SolidState, t: float, loads: Loads | None = None,
-              start_loads: Loads | None = None) -> tuple[SolidState, SolveInfo]:
+    def solve(
+        self, state: SolidState, t: float, loads: Loads | None = None, start_loads: Loads | None = None
+    ) -> tuple[SolidState, SolveInfo]:
         """Advance from ``state`` to time ``t`` under ``loads``.
 
         Raises
@@ -218,9 +221,10 @@ class SolidCell:
         force = reaction_force(self.model, state, self.top_dofs, loads, mass)
         j = jacobian_range(self.model, state)[MATRIX]
         pts = self.model.points
-        closure = {name: -state.u[node, 0] / pts[node, 0]
-                   for name, node in (("closure_mid", self.probe_mid),
-                                      ("closure_exit", self.probe_exit))}
+        closure = {
+            name: -state.u[node, 0] / pts[node, 0]
+            for name, node in (("closure_mid", self.probe_mid), ("closure_exit", self.probe_exit))
+        }
         return {
             "t": state.t,
             "omega_t": self.scene.loading.omega * state.t,

@@ -92,15 +92,16 @@ class SqueezeFilmFluid:
         if not np.isfinite(volume) or volume <= 0:
             raise FluidFailed(f"squeeze film: cavity volume {volume:.3g} m^3 at t = {t_n + dt:.6g} s")
         L, outflow = self.length, -(volume - self.volume) / dt
-        p = self.resistance * (outflow / L) * (L ** 2 - centre[:, 2] ** 2) / 2.0
+        p = self.resistance * (outflow / L) * (L**2 - centre[:, 2] ** 2) / 2.0
         forces = np.zeros_like(self.x0)
         quad_force = -p[:, None] * area
         for corner in range(4):
             np.add.at(forces, self.quads[:, corner], 0.25 * quad_force)
         self._pending = volume
         # exit velocity on the axis: plane Poiseuille peak, 1.5 x the mean over the rest section
-        return FluidLoads(forces, self.resistance * outflow * L / 2.0,
-                          1.5 * outflow / self.rest_area, outflow)
+        return FluidLoads(
+            forces, self.resistance * outflow * L / 2.0, 1.5 * outflow / self.rest_area, outflow
+        )
 
     def accept(self) -> None:
         if self._pending is None:
@@ -116,9 +117,14 @@ class SqueezeFilmFluid:
         self.step_index, self.iteration = int(step), 0
 
 
-def squeeze_film_run(scene: Scene, out: str | Path, resume: bool = False,
-                     fail: FailureHook | None = None, solid: SolidParticipant | None = None,
-                     accelerator: Accelerator | None = None):
+def squeeze_film_run(
+    scene: Scene,
+    out: str | Path,
+    resume: bool = False,
+    fail: FailureHook | None = None,
+    solid: SolidParticipant | None = None,
+    accelerator: Accelerator | None = None,
+):
     """The coupled run of ``scene`` with this fluid and the finite-strain solid cell (or
     ``solid``): :class:`~orchestrator.models.fsi.CoupledRun` without OpenFOAM."""
     from orchestrator.models.fsi import CoupledRun
@@ -126,5 +132,6 @@ def squeeze_film_run(scene: Scene, out: str | Path, resume: bool = False,
 
     meshes = build_meshes(scene.geometry, scene.numerics.mesh)
     solid = solid if solid is not None else CellSolid(SolidCell(scene, meshes))
-    return CoupledRun(scene, out, SqueezeFilmFluid(scene, meshes, fail), solid,
-                      accelerator=accelerator, resume=resume)
+    return CoupledRun(
+        scene, out, SqueezeFilmFluid(scene, meshes, fail), solid, accelerator=accelerator, resume=resume
+    )

@@ -58,14 +58,15 @@ def steady_cycle(t: np.ndarray, period: float) -> slice:
     t_start = t[-1] - period
     tol = 1e-9 * period
     if t_start < t[0] - tol:
-        raise ValueError(f"history spans {t[-1] - t[0]:.6g} s, less than one period "
-                         f"{period:.6g} s: no full cycle to evaluate")
+        raise ValueError(
+            f"history spans {t[-1] - t[0]:.6g} s, less than one period "
+            f"{period:.6g} s: no full cycle to evaluate"
+        )
     first = int(np.searchsorted(t, t_start - tol))
     return slice(first, len(t))
 
 
-def cycle_energy(t: np.ndarray, strain: np.ndarray, stress: np.ndarray,
-                 period: float) -> CycleEnergy:
+def cycle_energy(t: np.ndarray, strain: np.ndarray, stress: np.ndarray, period: float) -> CycleEnergy:
     """Energy dissipated, energy put in and efficiency over the last full cycle.
 
     Parameters

@@ -39,7 +39,6 @@ COLUMNS: dict[str, tuple[str, str]] = {
 }
 
 
-
 class History:
     """Append-only CSV of step rows with a fixed set of columns.
 
@@ -92,8 +91,9 @@ class History:
 
 def _read_rows(path: Path) -> list[dict[str, float]]:
     with Path(path).open(newline="") as f:
-        return [{k: (float(v) if v != "" else float("nan")) for k, v in row.items()}
-                for row in csv.DictReader(f)]
+        return [
+            {k: (float(v) if v != "" else float("nan")) for k, v in row.items()} for row in csv.DictReader(f)
+        ]
 
 
 def read_history(path: str | Path) -> dict[str, np.ndarray]:

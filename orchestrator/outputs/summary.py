@@ -43,15 +43,20 @@ def cycle_figures(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, Any]:
         stored = (h["strain_energy"][i1] - h["strain_energy"][i0]) / volume
         out["fluid_dissipation"] = to_fluid
         out["energy_balance_error"] = (ce.energy_dissipated - stored - to_fluid) / ce.energy_input
-    for key, col in (("max_p_center", "p_center"), ("max_v_exit", "v_exit"),
-                     ("closure_mid", "closure_mid"), ("closure_exit", "closure_exit")):
+    for key, col in (
+        ("max_p_center", "p_center"),
+        ("max_v_exit", "v_exit"),
+        ("closure_mid", "closure_mid"),
+        ("closure_exit", "closure_exit"),
+    ):
         if col in h:
             out[key] = _finite_max(h[col][cyc])
     return out
 
 
-def finish_summary(scene: Scene, h: Mapping[str, np.ndarray], out: Path, summary: dict,
-                   model: str = "") -> dict:
+def finish_summary(
+    scene: Scene, h: Mapping[str, np.ndarray], out: Path, summary: dict, model: str = ""
+) -> dict:
     """Add the steady-cycle figures of a run's history to ``summary`` (or, with less than
     one full cycle, ``efficiency = nan`` and a note), plot its hysteresis loop (titled with
     ``model`` when given) and write ``summary.json``."""
@@ -75,8 +80,7 @@ def write_summary(out: Path, summary: Mapping[str, Any]) -> Path:
     return path
 
 
-def plot_hysteresis(scene: Scene, h: Mapping[str, np.ndarray], path: Path,
-                    title: str | None = None) -> Path:
+def plot_hysteresis(scene: Scene, h: Mapping[str, np.ndarray], path: Path, title: str | None = None) -> Path:
     """Average stress vs engineering strain: the whole history faint, the steady cycle bold."""
     import matplotlib
 

@@ -20,8 +20,14 @@ class VtuSeries:
     cell_data : constant cell fields (e.g. region ids) written into every file.
     """
 
-    def __init__(self, directory: Path, name: str, points: np.ndarray, hexes: np.ndarray,
-                 cell_data: dict[str, np.ndarray] | None = None):
+    def __init__(
+        self,
+        directory: Path,
+        name: str,
+        points: np.ndarray,
+        hexes: np.ndarray,
+        cell_data: dict[str, np.ndarray] | None = None,
+    ):
         self.directory = Path(directory)
         self.name = name
         self.folder = self.directory / name
@@ -38,8 +44,7 @@ class VtuSeries:
     def write(self, step: int, t: float, point_data: dict[str, np.ndarray]) -> Path:
         """Write one step (reference coordinates; warp by ``displacement`` in ParaView)."""
         rel = f"{self.name}/step_{step:05d}.vtu"
-        mesh = meshio.Mesh(self.points, self.cells, point_data=point_data,
-                           cell_data=self.cell_data)
+        mesh = meshio.Mesh(self.points, self.cells, point_data=point_data, cell_data=self.cell_data)
         mesh.write(self.directory / rel)
         self.entries[step] = (t, rel)
         self._write_pvd()
@@ -53,10 +58,13 @@ class VtuSeries:
             self._write_pvd()
 
     def _write_pvd(self) -> None:
-        rows = "\n".join(f'    <DataSet timestep="{t:.9g}" file="{f}"/>'
-                         for _, (t, f) in sorted(self.entries.items()))
-        text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n'
-                f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n")
+        rows = "\n".join(
+            f'    <DataSet timestep="{t:.9g}" file="{f}"/>' for _, (t, f) in sorted(self.entries.items())
+        )
+        text = (
+            '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n'
+            f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n"
+        )
         tmp = self.pvd.with_suffix(".tmp")
         tmp.write_text(text)
         os.replace(tmp, self.pvd)

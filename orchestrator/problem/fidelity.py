@@ -32,23 +32,30 @@ SLENDER = 0.25
 class FidelityChoice:
     """What ``fidelity = "auto"`` chose, with the numbers and thresholds behind it."""
 
-    model: str            #: "slice" or "3d"
-    solid_dynamics: str   #: "quasi-static" or "dynamic"
-    fluid: str            #: "stokes" or "navier-stokes"
+    model: str  #: "slice" or "3d"
+    solid_dynamics: str  #: "quasi-static" or "dynamic"
+    fluid: str  #: "stokes" or "navier-stokes"
     numbers: dict
     thresholds: dict
     reasons: tuple[str, ...]
 
     def apply(self, scene: Scene) -> Scene:
         """The scene with the chosen model and solid time integration."""
-        numerics = dataclasses.replace(scene.numerics, fidelity=self.model,
-                                       solid_dynamics=self.solid_dynamics)
+        numerics = dataclasses.replace(
+            scene.numerics, fidelity=self.model, solid_dynamics=self.solid_dynamics
+        )
         return dataclasses.replace(scene, numerics=numerics)
 
     def as_dict(self) -> dict:
-        return {"requested": "auto", "model": self.model, "solid_dynamics": self.solid_dynamics,
-                "fluid": self.fluid, "numbers": self.numbers, "thresholds": self.thresholds,
-                "reasons": list(self.reasons)}
+        return {
+            "requested": "auto",
+            "model": self.model,
+            "solid_dynamics": self.solid_dynamics,
+            "fluid": self.fluid,
+            "numbers": self.numbers,
+            "thresholds": self.thresholds,
+            "reasons": list(self.reasons),
+        }
 
 
 def choose_fidelity(scene: Scene) -> FidelityChoice:
@@ -60,22 +67,33 @@ def choose_fidelity(scene: Scene) -> FidelityChoice:
     stokes = g.reynolds < REYNOLDS_STOKES
     slender = slenderness <= SLENDER
     reasons = [
-        (f"solid inertia rho H W omega^2/E = {inertia:.3g} "
-         f"{'<' if quasi_static else '>='} {SOLID_INERTIA_QUASI_STATIC:g}: "
-         f"{'quasi-static' if quasi_static else 'dynamic'} solid"),
-        (f"Reynolds number {g.reynolds:.3g} {'<' if stokes else '>='} {REYNOLDS_STOKES:g}: "
-         f"{'Stokes' if stokes else 'Navier-Stokes'} fluid"),
+        (
+            f"solid inertia rho H W omega^2/E = {inertia:.3g} "
+            f"{'<' if quasi_static else '>='} {SOLID_INERTIA_QUASI_STATIC:g}: "
+            f"{'quasi-static' if quasi_static else 'dynamic'} solid"
+        ),
+        (
+            f"Reynolds number {g.reynolds:.3g} {'<' if stokes else '>='} {REYNOLDS_STOKES:g}: "
+            f"{'Stokes' if stokes else 'Navier-Stokes'} fluid"
+        ),
         f"H/L_T = {slenderness:.3g} {'<=' if slender else '>'} {SLENDER:g}: "
         f"{'slender' if slender else 'not slender'} cell",
     ]
     model = "slice" if (quasi_static and stokes and slender) else "3d"
-    reasons.append("slice model: every condition holds" if model == "slice" else
-                   "3D coupled run: the slice model needs a quasi-static solid, a Stokes fluid "
-                   "and a slender cell")
+    reasons.append(
+        "slice model: every condition holds"
+        if model == "slice"
+        else "3D coupled run: the slice model needs a quasi-static solid, a Stokes fluid and a slender cell"
+    )
     return FidelityChoice(
-        model=model, solid_dynamics="quasi-static" if quasi_static else "dynamic",
+        model=model,
+        solid_dynamics="quasi-static" if quasi_static else "dynamic",
         fluid="stokes" if stokes else "navier-stokes",
         numbers={"solid_inertia": inertia, "reynolds": g.reynolds, "height_to_length": slenderness},
-        thresholds={"solid_inertia": SOLID_INERTIA_QUASI_STATIC, "reynolds": REYNOLDS_STOKES,
-                    "height_to_length": SLENDER},
-        reasons=tuple(reasons))
+        thresholds={
+            "solid_inertia": SOLID_INERTIA_QUASI_STATIC,
+            "reynolds": REYNOLDS_STOKES,
+            "height_to_length": SLENDER,
+        },
+        reasons=tuple(reasons),
+    )

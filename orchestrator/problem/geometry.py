@@ -53,8 +53,9 @@ class GeometryConfig:
     cavity_gap: float = quantity(0.1e-3, "m", 0.0, doc="cavity width along x (distance between side walls)")
     tube_volume_fraction: float = quantity(0.243, "1", 0.0, 1.0, doc="tube wall material / cell")
     fluid_volume_fraction: float = quantity(0.075, "1", 0.0, 1.0, doc="cavity / cell")
-    waist_ratio: float = quantity(0.5, "1", 0.0, 1.0, hi_open=False,
-                            doc="hourglass: gap at y=0 / gap at the ends")
+    waist_ratio: float = quantity(
+        0.5, "1", 0.0, 1.0, hi_open=False, doc="hourglass: gap at y=0 / gap at the ends"
+    )
 
 
 #: Where a smooth cavity wall is split into its side and end pieces (the mesh joins its side
@@ -145,20 +146,25 @@ class CrossSection:
     def describe(self) -> str:
         """A few lines for logs and reports (mm)."""
         mm = 1e3
-        return "\n".join([
-            f"cavity {self.shape}: {2 * self.half_gap * mm:.4g} mm gap"
-            + (f" (waist {2 * self.half_gap * self.waist_ratio * mm:.4g} mm)"
-               if self.shape == "hourglass" else "")
-            + f" x {2 * self.cavity_half_height * mm:.4g} mm tall, "
-            f"area {self.cavity_area * mm**2:.4g} mm^2, "
-            f"perimeter {self.cavity_perimeter * mm:.4g} mm, "
-            f"D_h = {self.hydraulic_diameter * mm:.4g} mm",
-            f"tube wall {self.wall_thickness * mm:.4g} mm thick, outer "
-            f"{2 * self.tube_outer_half_width * mm:.4g} x "
-            f"{2 * self.tube_outer_half_height * mm:.4g} mm",
-            f"cell {self.cell_width * mm:.4g} x {self.cell_height * mm:.4g} mm: fluid fraction "
-            f"{self.fluid_volume_fraction:.4g}, tube fraction {self.tube_volume_fraction:.4g}",
-        ])
+        return "\n".join(
+            [
+                f"cavity {self.shape}: {2 * self.half_gap * mm:.4g} mm gap"
+                + (
+                    f" (waist {2 * self.half_gap * self.waist_ratio * mm:.4g} mm)"
+                    if self.shape == "hourglass"
+                    else ""
+                )
+                + f" x {2 * self.cavity_half_height * mm:.4g} mm tall, "
+                f"area {self.cavity_area * mm**2:.4g} mm^2, "
+                f"perimeter {self.cavity_perimeter * mm:.4g} mm, "
+                f"D_h = {self.hydraulic_diameter * mm:.4g} mm",
+                f"tube wall {self.wall_thickness * mm:.4g} mm thick, outer "
+                f"{2 * self.tube_outer_half_width * mm:.4g} x "
+                f"{2 * self.tube_outer_half_height * mm:.4g} mm",
+                f"cell {self.cell_width * mm:.4g} x {self.cell_height * mm:.4g} mm: fluid fraction "
+                f"{self.fluid_volume_fraction:.4g}, tube fraction {self.tube_volume_fraction:.4g}",
+            ]
+        )
 
 
 # --------------------------------------------------------------------------- shapes
@@ -253,6 +259,7 @@ class _Shape:
                 ramp = np.clip((x - (a - fan_end)) / fan_end, 0.0, 1.0)
                 outer = np.column_stack([x + ramp * (x_corner - a), np.full_like(s, h + t)])
                 return np.column_stack([x, np.full_like(s, h)]), outer
+
             return side, end
 
         if self.name == "rounded_slot":
@@ -268,8 +275,9 @@ class _Shape:
                 phi = np.clip((ell - straight) / a, 0.0, None)
                 return on_circle(phi, np.minimum(ell, straight))
 
-            return side, lambda s: on_circle(SPLIT_ANGLE + s * (math.pi / 2 - SPLIT_ANGLE),
-                                             np.full_like(s, straight))
+            return side, lambda s: on_circle(
+                SPLIT_ANGLE + s * (math.pi / 2 - SPLIT_ANGLE), np.full_like(s, straight)
+            )
 
         def ellipse(theta):
             c, s_ = np.cos(theta), np.sin(theta)
@@ -278,8 +286,10 @@ class _Shape:
             return inner, inner + t * n / np.linalg.norm(n, axis=1, keepdims=True)
 
         theta_split = math.atan(h / a * math.tan(SPLIT_ANGLE))  # normal angle -> parameter
-        return (lambda s: ellipse(s * theta_split),
-                lambda s: ellipse(theta_split + s * (math.pi / 2 - theta_split)))
+        return (
+            lambda s: ellipse(s * theta_split),
+            lambda s: ellipse(theta_split + s * (math.pi / 2 - theta_split)),
+        )
 
 
 def _corner_coefficient(shape: _Shape) -> float:
@@ -297,8 +307,7 @@ def _dx(shape: _Shape, h: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
     return 2.0 * shape.a * (1.0 - shape.w) * y / h**2
 
 
-def _hourglass_outer(shape: _Shape, h: float, t: float,
-                     s: NDArray[np.float64]) -> NDArray[np.float64]:
+def _hourglass_outer(shape: _Shape, h: float, t: float, s: NDArray[np.float64]) -> NDArray[np.float64]:
     """Tube surface of the square-ended shapes: the side wall offset along its normal, for
     s in [0, 1] from y = 0 to the mitre corner where it meets the offset end y = h + t."""
     pts = _normal_offset(shape, h, t, np.asarray(s, dtype=float) * _mitre_height(shape, h, t))
@@ -306,8 +315,7 @@ def _hourglass_outer(shape: _Shape, h: float, t: float,
     return pts
 
 
-def _normal_offset(shape: _Shape, h: float, t: float,
-                   y: NDArray[np.float64]) -> NDArray[np.float64]:
+def _normal_offset(shape: _Shape, h: float, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
     """Square-ended side wall point at height y moved by t along its outward normal."""
     slope = _dx(shape, h, y)
     norm = np.sqrt(1.0 + slope**2)
@@ -319,8 +327,9 @@ def _mitre_height(shape: _Shape, h: float, t: float) -> float:
     if shape.w == 1.0:
         return h + t
     # the offset side passes y = h + t just above y = h (its slope is < 1)
-    return brentq(lambda y: _normal_offset(shape, h, t, np.array([y]))[0, 1] - (h + t),
-                  h, h + 2.0 * t, xtol=1e-15)
+    return brentq(
+        lambda y: _normal_offset(shape, h, t, np.array([y]))[0, 1] - (h + t), h, h + 2.0 * t, xtol=1e-15
+    )
 
 
 def _pieces(section: CrossSection) -> tuple[Piece, Piece]:
@@ -353,26 +362,31 @@ def cross_section(cfg: GeometryConfig) -> CrossSection:
     a = 0.5 * cfg.cavity_gap
     shape = _Shape(cfg.cavity_shape, a, cfg.waist_ratio if cfg.cavity_shape == "hourglass" else 1.0)
     cell_q = 0.25 * H * W
-    where = (f"geometry.cavity_shape = {cfg.cavity_shape!r}, "
-             f"geometry.cavity_gap = {cfg.cavity_gap:g} m, "
-             f"geometry.cell_height = {H:g} m, geometry.cell_width = {W:g} m")
+    where = (
+        f"geometry.cavity_shape = {cfg.cavity_shape!r}, "
+        f"geometry.cavity_gap = {cfg.cavity_gap:g} m, "
+        f"geometry.cell_height = {H:g} m, geometry.cell_width = {W:g} m"
+    )
     if a >= 0.5 * W:
-        raise SceneError(f"geometry.cavity_gap = {cfg.cavity_gap:g} m must be < "
-                         f"geometry.cell_width = {W:g} m")
+        raise SceneError(
+            f"geometry.cavity_gap = {cfg.cavity_gap:g} m must be < geometry.cell_width = {W:g} m"
+        )
 
     area_q = cfg.fluid_volume_fraction * cell_q
     if shape.name == "rounded_slot" and area_q < shape.area(a):
         raise SceneError(
             f"geometry.fluid_volume_fraction = {cfg.fluid_volume_fraction:g} is too small for a "
             f"rounded slot ({where}): its two semicircular ends alone need "
-            f"fluid_volume_fraction >= {shape.area(a) / cell_q:.4g}; use a smaller cavity_gap")
+            f"fluid_volume_fraction >= {shape.area(a) / cell_q:.4g}; use a smaller cavity_gap"
+        )
     h = shape.half_height(area_q)
     if h >= 0.5 * H:
         raise SceneError(
             f"geometry.fluid_volume_fraction = {cfg.fluid_volume_fraction:g} gives a cavity "
             f"{2 * h:.4g} m tall, not shorter than the cell ({where}); the cavity fits for "
             f"fluid_volume_fraction < {shape.area(0.5 * H) / cell_q:.4g} at this gap, or widen "
-            "geometry.cavity_gap")
+            "geometry.cavity_gap"
+        )
 
     t_limit = _max_thickness(shape, h, H, W)
     wall_q = cfg.tube_volume_fraction * cell_q
@@ -382,7 +396,8 @@ def cross_section(cfg: GeometryConfig) -> CrossSection:
             f"geometry.tube_volume_fraction = {cfg.tube_volume_fraction:g} does not fit around the "
             f"cavity of geometry.fluid_volume_fraction = {cfg.fluid_volume_fraction:g} ({where}"
             + (f", geometry.waist_ratio = {cfg.waist_ratio:g}" if shape.name == "hourglass" else "")
-            + f"): the tube fits for tube_volume_fraction < {wall_max / cell_q:.4g}")
+            + f"): the tube fits for tube_volume_fraction < {wall_max / cell_q:.4g}"
+        )
     t = shape.thickness(h, wall_q)
     x_out, y_out = shape.outer_extent(h, t)
 
@@ -391,10 +406,18 @@ def cross_section(cfg: GeometryConfig) -> CrossSection:
     (side_in, side_out), (end_in, end_out) = (p(sample) for p in pieces)
     perimeter_q = shape.perimeter(h)
     return CrossSection(
-        shape=shape.name, cell_height=H, cell_width=W, half_gap=a, waist_ratio=shape.w,
-        cavity_half_height=h, wall_thickness=t, cavity_area=4.0 * area_q,
-        cavity_perimeter=4.0 * perimeter_q, hydraulic_diameter=4.0 * area_q / perimeter_q,
-        tube_area=4.0 * shape.wall_area(h, t), tube_outer_half_width=x_out,
+        shape=shape.name,
+        cell_height=H,
+        cell_width=W,
+        half_gap=a,
+        waist_ratio=shape.w,
+        cavity_half_height=h,
+        wall_thickness=t,
+        cavity_area=4.0 * area_q,
+        cavity_perimeter=4.0 * perimeter_q,
+        hydraulic_diameter=4.0 * area_q / perimeter_q,
+        tube_area=4.0 * shape.wall_area(h, t),
+        tube_outer_half_width=x_out,
         tube_outer_half_height=y_out,
         cavity_curve=np.vstack([side_in, end_in[1:]]),
         outer_curve=np.vstack([side_out, end_out[1:]]),

@@ -40,10 +40,16 @@ REGION_NAMES = {MATRIX: "matrix", TUBE: "tube", CAVITY: "cavity"}
 #: Solid facet sets and fluid patches by the plane (or surface) they lie on.
 SOLID_FACETS = ("top", "bottom", "symmetry_x", "outer", "symmetry_z", "exit", "interface")
 FLUID_PATCHES = ("wall", "symmetry_x", "symmetry_y", "symmetry_z", "exit")
-_SOLID_NAMES = {"y0": "bottom", "x0": "symmetry_x", "yH": "top", "xW": "outer", "wall": "interface",
-                "z0": "symmetry_z", "zL": "exit"}
-_FLUID_NAMES = {"y0": "symmetry_y", "x0": "symmetry_x", "wall": "wall", "z0": "symmetry_z",
-                "zL": "exit"}
+_SOLID_NAMES = {
+    "y0": "bottom",
+    "x0": "symmetry_x",
+    "yH": "top",
+    "xW": "outer",
+    "wall": "interface",
+    "z0": "symmetry_z",
+    "zL": "exit",
+}
+_FLUID_NAMES = {"y0": "symmetry_y", "x0": "symmetry_x", "wall": "wall", "z0": "symmetry_z", "zL": "exit"}
 
 #: Default exit refinement: first layer (z = 0) / last layer (exit z = L_T) thickness.
 Z_GRADING = 4.0
@@ -239,9 +245,14 @@ def plane_mesh(section: CrossSection, lv: MeshLevel) -> PlaneMesh:
 
     nt, nr = lv.side + lv.end, lv.fluid_layer + lv.tube + lv.matrix
     inner = np.vstack([core_pts[core_ids[-1, :]], core_pts[core_ids[-2::-1, -1]]])
-    strip = np.concatenate([_radial(inner, wall, lv.fluid_layer),
-                            _radial(wall, surface, lv.tube)[:, 1:],
-                            _radial(surface, boundary, lv.matrix)[:, 1:]], axis=1)
+    strip = np.concatenate(
+        [
+            _radial(inner, wall, lv.fluid_layer),
+            _radial(wall, surface, lv.tube)[:, 1:],
+            _radial(surface, boundary, lv.matrix)[:, 1:],
+        ],
+        axis=1,
+    )
     strip_ids = np.empty((nt + 1, nr + 1), dtype=np.int64)
     strip_ids[:, 0] = np.concatenate([core_ids[-1, :], core_ids[-2::-1, -1]])
     strip_ids[:, 1:] = core_ids.size + np.arange((nt + 1) * nr).reshape(nt + 1, nr)
@@ -253,10 +264,14 @@ def plane_mesh(section: CrossSection, lv: MeshLevel) -> PlaneMesh:
     core_q = _grid_quads(core_ids)
     strip_q = _grid_quads(strip_ids.T)  # (radial, tangential) acts like (x, y)
     layer = np.repeat(np.arange(nr), nt)  # radial index of each strip quad
-    region = np.concatenate([
-        np.full(len(core_q), CAVITY),
-        np.where(layer < lv.fluid_layer, CAVITY,
-                 np.where(layer < lv.fluid_layer + lv.tube, TUBE, MATRIX))])
+    region = np.concatenate(
+        [
+            np.full(len(core_q), CAVITY),
+            np.where(
+                layer < lv.fluid_layer, CAVITY, np.where(layer < lv.fluid_layer + lv.tube, TUBE, MATRIX)
+            ),
+        ]
+    )
     quads = np.vstack([core_q, strip_q])
     bad = (_corner_cross(points, quads) <= 0.0).any(axis=1)
     if bad.any():  # a geometry the topology cannot map: a bug, not a user error
@@ -264,8 +279,7 @@ def plane_mesh(section: CrossSection, lv: MeshLevel) -> PlaneMesh:
     return PlaneMesh(points, quads, region)
 
 
-def _cell_boundary(surface: NDArray[np.float64], split: int, W2: float,
-                   H2: float) -> NDArray[np.float64]:
+def _cell_boundary(surface: NDArray[np.float64], split: int, W2: float, H2: float) -> NDArray[np.float64]:
     """Cell-boundary end of each matrix line: up x = W/2, then along y = H/2 to x = 0.
 
     Anchors keep the corner cells square-ish: the cell corner takes the line from the
@@ -322,13 +336,13 @@ def graded_layers(n: int, length: float, grading: float) -> NDArray[np.float64]:
 def _boundary_edges(quads: NDArray[np.int64]) -> NDArray[np.int64]:
     """Edges used by one quad only, oriented with the quads on their left."""
     edges = np.stack([quads, np.roll(quads, -1, axis=1)], axis=-1).reshape(-1, 2)
-    _, inverse, count = np.unique(np.sort(edges, axis=1), axis=0, return_inverse=True,
-                                  return_counts=True)
+    _, inverse, count = np.unique(np.sort(edges, axis=1), axis=0, return_inverse=True, return_counts=True)
     return edges[count[inverse.ravel()] == 1]
 
 
-def _edge_kind(points: NDArray[np.float64], edges: NDArray[np.int64], W2: float,
-               H2: float) -> NDArray[np.str_]:
+def _edge_kind(
+    points: NDArray[np.float64], edges: NDArray[np.int64], W2: float, H2: float
+) -> NDArray[np.str_]:
     """Where each 2D boundary edge lies: 'x0', 'y0', 'xW', 'yH' or 'wall' (the cavity wall)."""
     p = points[edges]  # (E, 2 ends, 2 coords)
     kind = np.full(len(edges), "wall", dtype="<U4")
@@ -346,8 +360,14 @@ class _Extruded:
     edges: dict[str, NDArray[np.int64]]  # plane-node boundary edges by kind
 
 
-def _extrude(plane: PlaneMesh, keep: NDArray[np.bool_], z: NDArray[np.float64],
-             names: Mapping[str, str], W2: float, H2: float) -> _Extruded:
+def _extrude(
+    plane: PlaneMesh,
+    keep: NDArray[np.bool_],
+    z: NDArray[np.float64],
+    names: Mapping[str, str],
+    W2: float,
+    H2: float,
+) -> _Extruded:
     """Extrude the kept plane quads along z and name their boundary faces."""
     quads = plane.quads[keep]
     plane_ids = np.unique(quads)
@@ -374,8 +394,7 @@ def _extrude(plane: PlaneMesh, keep: NDArray[np.bool_], z: NDArray[np.float64],
     return _Extruded(points, cells, faces, plane_ids, by_kind)
 
 
-def build_meshes(cfg: GeometryConfig, level: str = "coarse",
-                 z_grading: float = Z_GRADING) -> CellMeshes:
+def build_meshes(cfg: GeometryConfig, level: str = "coarse", z_grading: float = Z_GRADING) -> CellMeshes:
     """Build the matching solid and fluid hexahedral meshes of one cell.
 
     Parameters
@@ -422,13 +441,26 @@ def build_meshes(cfg: GeometryConfig, level: str = "coarse",
     wall_face_map = (perm[None] + len(s_edges) * np.arange(len(z) - 1)[:, None]).ravel()
 
     meshes = CellMeshes(
-        solid=SolidMesh(solid.points, solid.cells,
-                        np.tile(plane.region[plane.region != CAVITY], lv.z), solid.faces),
+        solid=SolidMesh(
+            solid.points, solid.cells, np.tile(plane.region[plane.region != CAVITY], lv.z), solid.faces
+        ),
         fluid=FluidMesh(fluid.points, fluid.cells, fluid.faces),
-        section=section, level=level, fluid_wall_nodes=fluid_nodes,
-        solid_interface_nodes=solid_nodes, wall_face_map=wall_face_map, plane=plane, z=z)
-    log.info("%s mesh (%s): %d solid hexes, %d fluid hexes, %d interface nodes", level,
-             section.shape, len(solid.cells), len(fluid.cells), len(solid_nodes))
+        section=section,
+        level=level,
+        fluid_wall_nodes=fluid_nodes,
+        solid_interface_nodes=solid_nodes,
+        wall_face_map=wall_face_map,
+        plane=plane,
+        z=z,
+    )
+    log.info(
+        "%s mesh (%s): %d solid hexes, %d fluid hexes, %d interface nodes",
+        level,
+        section.shape,
+        len(solid.cells),
+        len(fluid.cells),
+        len(solid_nodes),
+    )
     return meshes
 
 
@@ -464,8 +496,9 @@ class SectionMeshes:
     thickness: float
 
 
-def build_section_meshes(cfg: GeometryConfig, level: str = "coarse",
-                         z_grading: float = Z_GRADING) -> SectionMeshes:
+def build_section_meshes(
+    cfg: GeometryConfig, level: str = "coarse", z_grading: float = Z_GRADING
+) -> SectionMeshes:
     """Build the slice model's meshes with the cross-section and z stations of ``level``."""
     if level not in LEVELS:
         raise ValueError(f"mesh level {level!r} is not one of {', '.join(LEVELS)}")
@@ -474,12 +507,17 @@ def build_section_meshes(cfg: GeometryConfig, level: str = "coarse",
     plane = plane_mesh(section, lv)
     thickness = section.half_gap  # any value: (generalized) plane strain does not depend on it
     W2, H2 = 0.5 * cfg.cell_width, 0.5 * cfg.cell_height
-    layer = _extrude(plane, plane.region != CAVITY, np.array([0.0, thickness]), _SOLID_NAMES,
-                     W2, H2)
-    solid = SolidMesh(layer.points, layer.cells, plane.region[plane.region != CAVITY],
-                      layer.faces)
-    return SectionMeshes(solid, plane, layer.plane_ids, section, level,
-                         graded_layers(lv.z, cfg.tube_half_length, z_grading), thickness)
+    layer = _extrude(plane, plane.region != CAVITY, np.array([0.0, thickness]), _SOLID_NAMES, W2, H2)
+    solid = SolidMesh(layer.points, layer.cells, plane.region[plane.region != CAVITY], layer.faces)
+    return SectionMeshes(
+        solid,
+        plane,
+        layer.plane_ids,
+        section,
+        level,
+        graded_layers(lv.z, cfg.tube_half_length, z_grading),
+        thickness,
+    )
 
 
 # --------------------------------------------------------------------------- output
@@ -523,8 +561,11 @@ def plot_cross_section(meshes: CellMeshes, path: str | Path) -> Path:
     x_zoom = 1.4 * sec.tube_outer_half_width
     for ax, zoom in zip(axes, (False, True)):
         polys = plane.points[plane.quads] * mm
-        ax.add_collection(PolyCollection(polys, facecolors=[colours[r] for r in plane.region],
-                                         edgecolors="k", linewidths=0.3))
+        ax.add_collection(
+            PolyCollection(
+                polys, facecolors=[colours[r] for r in plane.region], edgecolors="k", linewidths=0.3
+            )
+        )
         for curve in (sec.cavity_curve, sec.outer_curve):
             ax.plot(curve[:, 0] * mm, curve[:, 1] * mm, "r-", lw=0.6)
         ax.set_aspect("equal")
@@ -533,8 +574,7 @@ def plot_cross_section(meshes: CellMeshes, path: str | Path) -> Path:
         if zoom:
             top = sec.tube_outer_half_height
             ax.set_xlim(0, x_zoom * mm)
-            ax.set_ylim((top - 1.6 * x_zoom) * mm,
-                        min(top + 0.5 * x_zoom, 0.5 * sec.cell_height) * mm)
+            ax.set_ylim((top - 1.6 * x_zoom) * mm, min(top + 0.5 * x_zoom, 0.5 * sec.cell_height) * mm)
             ax.set_title("cavity end (close-up)")
         else:
             ax.set_xlim(0, 0.5 * sec.cell_width * mm)

@@ -43,14 +43,19 @@ class PiGroups:
 
     def regime(self) -> str:
         """One line saying which physics the groups call for, with the thresholds."""
-        solid = ("quasi-static solid" if self.solid_quasi_static else "solid inertia matters")
-        fluid = ("Stokes-like fluid" if self.fluid_stokes else "fluid inertia matters")
+        solid = "quasi-static solid" if self.solid_quasi_static else "solid inertia matters"
+        fluid = "Stokes-like fluid" if self.fluid_stokes else "fluid inertia matters"
         similar = self.solid_quasi_static and self.fluid_stokes
-        return (f"{solid} (max rho H W omega^2/E = {max(self.inertia_tube, self.inertia_matrix):.3g},"
-                f" threshold {SOLID_INERTIA_QUASI_STATIC:g}); {fluid} (Re = {self.reynolds:.3g},"
-                f" threshold {REYNOLDS_STOKES:g}); "
-                + ("Sigma depends on omega and mu only through omega*mu" if similar else
-                   "the omega*mu similarity law does not hold"))
+        return (
+            f"{solid} (max rho H W omega^2/E = {max(self.inertia_tube, self.inertia_matrix):.3g},"
+            f" threshold {SOLID_INERTIA_QUASI_STATIC:g}); {fluid} (Re = {self.reynolds:.3g},"
+            f" threshold {REYNOLDS_STOKES:g}); "
+            + (
+                "Sigma depends on omega and mu only through omega*mu"
+                if similar
+                else "the omega*mu similarity law does not hold"
+            )
+        )
 
     def as_dict(self) -> dict:
         return asdict(self) | {"regime": self.regime()}
@@ -62,8 +67,8 @@ def pi_groups(scene: Scene) -> PiGroups:
     mu = scene.fluid.mu
     hw = g.cell_height * g.cell_width
     e_matrix = matrix_young_modulus(scene)
-    inertia_tube = scene.tube.rho * hw * w ** 2 / scene.tube.E
-    inertia_matrix = scene.matrix.rho * hw * w ** 2 / e_matrix
+    inertia_tube = scene.tube.rho * hw * w**2 / scene.tube.E
+    inertia_matrix = scene.matrix.rho * hw * w**2 / e_matrix
     reynolds = scene.fluid.rho * abs(scene.amplitude) * w * g.cell_height / mu
     return PiGroups(
         inertia_tube=inertia_tube,

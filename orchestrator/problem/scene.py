@@ -72,7 +72,9 @@ class LoadingConfig:
 class NumericsConfig:
     mesh: str = choice("coarse", MESH_LEVELS, doc="mesh level")
     steps_per_cycle: int = integer(36, 4, doc="time steps per load cycle")
-    cycles: float = quantity(1.5, "1", 0.0, doc="load cycles simulated (the last full one is the steady cycle)")
+    cycles: float = quantity(
+        1.5, "1", 0.0, doc="load cycles simulated (the last full one is the steady cycle)"
+    )
     fidelity: str = choice("3d", FIDELITIES, doc="3d coupled run, slice model, or automatic")
     solid_dynamics: str = choice("quasi-static", SOLID_DYNAMICS, doc="solid time integration")
     vtu_interval: int = integer(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
@@ -81,8 +83,10 @@ class NumericsConfig:
 def _coupling_registry(name: str) -> Callable[[], tuple[str, ...]]:
     """The keys of the registry ``orchestrator.coupling.<name>``, read when a value is
     checked: coupling/ builds on problem/, so problem/ must not import it at import time."""
+
     def names() -> tuple[str, ...]:
         return tuple(getattr(importlib.import_module("orchestrator.coupling"), name))
+
     return names
 
 
@@ -95,24 +99,43 @@ class CouplingConfig:
     """
 
     method: str = choice("iqn-ils", _coupling_registry("ACCELERATORS"), doc="Picard acceleration")
-    convergence: str = choice("relative-or-absolute", _coupling_registry("CONVERGENCE"),
-                              doc="convergence test (orchestrator.coupling.convergence)")
-    converge_on: str = choice("interface", _coupling_registry("QUANTITY_SETS"),
-                              doc="quantities the relative test reads: x only, or all reported")
-    tolerance: float = quantity(1e-4, "1", 0.0, 1.0,
-                                doc="relative change |q_new - q_old| / |q_new| of each measured q")
-    absolute_tolerance: float = quantity(0.0, "m", 0.0, lo_open=False,
-                                         doc="absolute residual norm of x (0: relative only)")
+    convergence: str = choice(
+        "relative-or-absolute",
+        _coupling_registry("CONVERGENCE"),
+        doc="convergence test (orchestrator.coupling.convergence)",
+    )
+    converge_on: str = choice(
+        "interface",
+        _coupling_registry("QUANTITY_SETS"),
+        doc="quantities the relative test reads: x only, or all reported",
+    )
+    tolerance: float = quantity(
+        1e-4, "1", 0.0, 1.0, doc="relative change |q_new - q_old| / |q_new| of each measured q"
+    )
+    absolute_tolerance: float = quantity(
+        0.0, "m", 0.0, lo_open=False, doc="absolute residual norm of x (0: relative only)"
+    )
     max_iterations: int = integer(50, 1, doc="Picard iterations per time step")
-    relaxation: float = quantity(0.5, "1", 0.0, 1.0, hi_open=False,
-                                 doc="constant factor / Aitken's first / IQN-ILS's first step")
+    relaxation: float = quantity(
+        0.5, "1", 0.0, 1.0, hi_open=False, doc="constant factor / Aitken's first / IQN-ILS's first step"
+    )
     reuse_steps: int = integer(8, 0, doc="IQN-ILS: past time steps whose columns are reused")
     max_columns: int = integer(50, 1, doc="IQN-ILS: most secant columns in one estimate")
-    filter_limit: float = quantity(1e-3, "1", 0.0, 1.0, doc="IQN-ILS QR2 filter: drop a column "
-                                   "whose part orthogonal to the newer ones is < limit x its norm")
+    filter_limit: float = quantity(
+        1e-3,
+        "1",
+        0.0,
+        1.0,
+        doc="IQN-ILS QR2 filter: drop a column whose part orthogonal to the newer ones is < limit x its norm",
+    )
     reuse_reset_factor: float = quantity(
-        10.0, "1", 1.0, lo_open=False, doc="IQN-ILS: when reused columns make |r| grow more "
-        "than this, drop them if they predict the newest secant pair worse than none")
+        10.0,
+        "1",
+        1.0,
+        lo_open=False,
+        doc="IQN-ILS: when reused columns make |r| grow more "
+        "than this, drop them if they predict the newest secant pair worse than none",
+    )
     divergence_factor: float = quantity(1e4, "1", 1.0, doc="stop when |r| exceeds this x the first |r|")
     predictor_order: int = integer(2, 0, 2, doc="first iterate: extrapolation order in time")
     inadmissible_strikes: int = integer(3, 1, doc="stop after this many refused estimates in a row")
@@ -121,8 +144,9 @@ class CouplingConfig:
         for f in fields(self):
             _check_field(f"coupling.{f.name}", getattr(self, f.name), f.metadata)
         if self.convergence == "absolute" and self.absolute_tolerance <= 0:
-            raise SceneError("coupling.absolute_tolerance = 0 must be > 0 for "
-                             "coupling.convergence = 'absolute'")
+            raise SceneError(
+                "coupling.absolute_tolerance = 0 must be > 0 for coupling.convergence = 'absolute'"
+            )
 
 
 @dataclass(frozen=True)
@@ -173,8 +197,9 @@ class Scene:
         return 0.5 * self.amplitude * (1.0 - math.cos(self.loading.omega * t))
 
 
-SECTIONS: dict[str, type] = {f.name: f.default_factory for f in fields(Scene)
-                             if f.default_factory is not dataclasses.MISSING}
+SECTIONS: dict[str, type] = {
+    f.name: f.default_factory for f in fields(Scene) if f.default_factory is not dataclasses.MISSING
+}
 
 
 def _range_text(meta: Mapping[str, Any]) -> str:
@@ -270,8 +295,9 @@ def scene_from_dict(data: Mapping[str, Any], overrides: Sequence[str] = ()) -> S
         section: dict[str, Any] = {}
         for key, item in value.items():
             if key not in known:
-                raise SceneError(f"unknown scene key {name}.{key}; valid keys in [{name}]: "
-                                 f"{', '.join(known)}")
+                raise SceneError(
+                    f"unknown scene key {name}.{key}; valid keys in [{name}]: {', '.join(known)}"
+                )
             section[key] = _check_field(f"{name}.{key}", item, known[key].metadata)
         kwargs[name] = cls(**section)
     scene = Scene(**kwargs)
@@ -286,15 +312,19 @@ def _check_consistency(scene: Scene) -> None:
     if total >= 1.0:
         raise SceneError(
             f"geometry.tube_volume_fraction + geometry.fluid_volume_fraction = {total:g} must be "
-            "< 1 so that the tube lies inside the cell")
+            "< 1 so that the tube lies inside the cell"
+        )
     if g.cavity_gap >= g.cell_width:
-        raise SceneError(f"geometry.cavity_gap = {g.cavity_gap:g} m must be < geometry.cell_width "
-                         f"= {g.cell_width:g} m")
+        raise SceneError(
+            f"geometry.cavity_gap = {g.cavity_gap:g} m must be < geometry.cell_width = {g.cell_width:g} m"
+        )
     # The shape solver checks that cavity and tube fit (it names the keys that do not).
     cross_section(g)
     if scene.n_steps < 1:
-        raise SceneError(f"numerics.cycles = {scene.numerics.cycles:g} gives no time step at "
-                         f"numerics.steps_per_cycle = {scene.numerics.steps_per_cycle}")
+        raise SceneError(
+            f"numerics.cycles = {scene.numerics.cycles:g} gives no time step at "
+            f"numerics.steps_per_cycle = {scene.numerics.steps_per_cycle}"
+        )
 
 
 def load_scene(path: str | Path, overrides: Sequence[str] = ()) -> Scene:
@@ -328,9 +358,10 @@ def describe_keys() -> str:
     for section, cls in SECTIONS.items():
         for f in fields(cls):
             meta = f.metadata
-            valid = (", ".join(choices_of(meta)) if "choices" in meta else _range_text(meta))
+            valid = ", ".join(choices_of(meta)) if "choices" in meta else _range_text(meta)
             unit = meta.get("unit", "")
             unit = "" if unit in ("1", "") else unit
-            lines.append(f"{section}.{f.name:<22} {str(f.default):<12} {unit:<7} {valid:<16} "
-                         f"{meta.get('doc', '')}")
+            lines.append(
+                f"{section}.{f.name:<22} {str(f.default):<12} {unit:<7} {valid:<16} {meta.get('doc', '')}"
+            )
     return "\n".join(lines)

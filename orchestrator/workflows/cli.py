@@ -62,8 +62,14 @@ def check_out_dir(path: Path, flag: str = "--out") -> None:
 
 def _scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", type=Path, help="scene TOML file")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scene key, e.g. --set fluid.mu=2.0 (repeatable)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scene key, e.g. --set fluid.mu=2.0 (repeatable)",
+    )
 
 
 def cmd_keys(args: argparse.Namespace) -> int:
@@ -100,8 +106,10 @@ def cmd_mesh(args: argparse.Namespace) -> int:
     write_vtu(meshes.fluid, args.out / "fluid_mesh.vtu")
     plot_cross_section(meshes, args.out / "cross_section.png")
     print(meshes.section.describe())
-    print(f"solid: {len(meshes.solid.hexes)} hexes, {len(meshes.solid.points)} nodes; "
-          f"fluid: {len(meshes.fluid.cells)} cells; written to {args.out}")
+    print(
+        f"solid: {len(meshes.solid.hexes)} hexes, {len(meshes.solid.points)} nodes; "
+        f"fluid: {len(meshes.fluid.cells)} cells; written to {args.out}"
+    )
     return 0
 
 
@@ -111,9 +119,11 @@ def cmd_solid(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene, args.overrides)
     check_out_dir(args.out)
     result = run_dry_cell(scene, args.out, progress=not args.quiet)
-    print(f"dry cell: {result.n_steps} steps in {result.wall_time_s:.1f} s; "
-          f"peak |stress| {result.max_abs_stress / 1e6:.4g} MPa, "
-          f"cavity volume change {100 * result.max_cavity_volume_change:.3g} %")
+    print(
+        f"dry cell: {result.n_steps} steps in {result.wall_time_s:.1f} s; "
+        f"peak |stress| {result.max_abs_stress / 1e6:.4g} MPa, "
+        f"cavity volume change {100 * result.max_cavity_volume_change:.3g} %"
+    )
     print(f"history: {result.history_path}\nsolid VTU series: {result.vtu_series}")
     return 0
 
@@ -127,13 +137,14 @@ def _scene_or_case(args: argparse.Namespace) -> tuple[Scene, Path, bool]:
 
     target: Path = args.scene
     if args.resume and not target.exists() and target.suffix != ".toml":
-        raise CommandError(f"run {target} --resume: {target} does not exist, so there is no "
-                           "run to resume")
+        raise CommandError(f"run {target} --resume: {target} does not exist, so there is no run to resume")
     if target.is_dir():
         scene_file = target / "scene.toml"
         if not scene_file.exists():
-            raise CommandError(f"run {target}: the directory has no scene.toml, so it is not a "
-                               "case directory (make one with macfsi case)")
+            raise CommandError(
+                f"run {target}: the directory has no scene.toml, so it is not a "
+                "case directory (make one with macfsi case)"
+            )
         scene, out = load_scene(scene_file, args.overrides), args.out or target
         existing = out == target and not args.overrides
     elif args.out is None:
@@ -141,8 +152,7 @@ def _scene_or_case(args: argparse.Namespace) -> tuple[Scene, Path, bool]:
     else:
         scene, out, existing = load_scene(target, args.overrides), args.out, False
     if args.resume and not out.is_dir():
-        raise CommandError(f"run --resume --out {out}: {out} does not exist, so there is no "
-                           "run to resume")
+        raise CommandError(f"run --resume --out {out}: {out} does not exist, so there is no run to resume")
     if args.resume and not checkpoint_path(out).exists():
         log.info("%s has no checkpoint: the run starts at step 0", out)
     check_out_dir(out)
@@ -164,28 +174,38 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     scene, out, existing = _scene_or_case(args)
     try:
-        result = run_scene(scene, out, resume=args.resume, progress=not args.quiet,
-                           existing_case=existing)
+        result = run_scene(scene, out, resume=args.resume, progress=not args.quiet, existing_case=existing)
     except (RunFailed, ParticipantError) as exc:
         print(f"macfsi: run failed: {exc}", file=sys.stderr)
         return 1
     s = result.summary
     fidelity = s.get("fidelity", {})
-    print(f"model: {fidelity.get('model', '3d')}" + (
-        f" (chosen by fidelity = auto: {'; '.join(fidelity['reasons'])})"
-        if fidelity.get("requested") == "auto" else ""))
+    print(
+        f"model: {fidelity.get('model', '3d')}"
+        + (
+            f" (chosen by fidelity = auto: {'; '.join(fidelity['reasons'])})"
+            if fidelity.get("requested") == "auto"
+            else ""
+        )
+    )
     if "energy_dissipated" in s:
-        print(f"Sigma = {s['efficiency']:.4f}  (energy dissipated {s['energy_dissipated']:.4g} "
-              f"J/m^3 of {s['energy_input']:.4g} J/m^3 put in)")
+        print(
+            f"Sigma = {s['efficiency']:.4f}  (energy dissipated {s['energy_dissipated']:.4g} "
+            f"J/m^3 of {s['energy_input']:.4g} J/m^3 put in)"
+        )
         print(f"hysteresis loop: {out / 'hysteresis.png'}")
     else:
         print(f"no efficiency: {s.get('note', 'no full cycle')}")
     if fidelity.get("model") == "slice":
-        print(f"{s['steps']} steps in {s['wall_time_s']:.1f} s (section table "
-              f"{s['time_split_s']['solid']:.1f} s)")
+        print(
+            f"{s['steps']} steps in {s['wall_time_s']:.1f} s (section table "
+            f"{s['time_split_s']['solid']:.1f} s)"
+        )
     else:
-        print(f"{s['steps']} steps, {s['mean_coupling_iterations']:.2f} coupling iterations per "
-              f"step, {s['wall_time_s']:.0f} s")
+        print(
+            f"{s['steps']} steps, {s['mean_coupling_iterations']:.2f} coupling iterations per "
+            f"step, {s['wall_time_s']:.0f} s"
+        )
     print(f"summary: {out / SUMMARY_FILE}\nhistory: {result.history_path}")
     if fidelity.get("model", "3d") == "3d":
         print(f"ParaView: {out / 'fluid' / 'case.foam'} and {out / 'solid.pvd'}")
@@ -197,19 +217,26 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     check_out_dir(args.out)
     sweep = load_sweep(args.sweep)
-    where = (f"as Dask tasks on {args.scheduler}" if args.scheduler
-             else f"{args.workers} at a time")
-    print(f"sweep {sweep.name}: {len(sweep.points)} points, all valid; runs in "
-          f"{args.out / POINTS_DIR}/<id>, {where}")
+    where = f"as Dask tasks on {args.scheduler}" if args.scheduler else f"{args.workers} at a time"
+    print(
+        f"sweep {sweep.name}: {len(sweep.points)} points, all valid; runs in "
+        f"{args.out / POINTS_DIR}/<id>, {where}"
+    )
     try:
-        outcome = run_sweep(sweep, args.out, workers=args.workers, progress=not args.quiet,
-                            scheduler=args.scheduler)
+        outcome = run_sweep(
+            sweep, args.out, workers=args.workers, progress=not args.quiet, scheduler=args.scheduler
+        )
     except KeyboardInterrupt:
-        print(f"macfsi: sweep interrupted; {args.out / 'results.csv'} holds the points done so "
-              "far; rerun the same command to continue", file=sys.stderr)
+        print(
+            f"macfsi: sweep interrupted; {args.out / 'results.csv'} holds the points done so "
+            "far; rerun the same command to continue",
+            file=sys.stderr,
+        )
         return 130
-    print(f"{len(outcome.ran)} points run, {len(outcome.skipped)} already finished, "
-          f"{len(outcome.failed)} not finished{': ' + ', '.join(outcome.failed) if outcome.failed else ''}")
+    print(
+        f"{len(outcome.ran)} points run, {len(outcome.skipped)} already finished, "
+        f"{len(outcome.failed)} not finished{': ' + ', '.join(outcome.failed) if outcome.failed else ''}"
+    )
     print(f"results: {outcome.results_path}")
     return 1 if outcome.failed else 0
 
@@ -267,25 +294,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sweep", type=Path, help="sweep TOML file (see orchestrator/sweep.py)")
     p.add_argument("--out", type=Path, required=True, help="sweep directory")
     p.add_argument("--workers", type=int, default=1, help="points run at a time (default 1)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run the points on the Dask cluster of this scheduler (tcp://host:8786) "
-                        "instead of the local pool; --out must be on a filesystem shared by all "
-                        "workers")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the points on the Dask cluster of this scheduler (tcp://host:8786) "
+        "instead of the local pool; --out must be on a filesystem shared by all "
+        "workers",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("report", help="similarity checks, plots and tables of a sweep directory")
     p.add_argument("dir", type=Path, help="sweep directory (made by macfsi sweep)")
-    p.add_argument("--tolerance", type=float, metavar="X",
-                   help="relative RMS tolerance of the similarity checks (default 0.02)")
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        metavar="X",
+        help="relative RMS tolerance of the similarity checks (default 0.02)",
+    )
     p.set_defaults(func=cmd_report)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
+    )
     from orchestrator.workflows.sweep import SweepError, SweepFileError
 
     try:

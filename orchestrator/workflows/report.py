@@ -193,13 +193,23 @@ def load_points(out: str | Path) -> list[ReportPoint]:
     """
     out = Path(out)
     if not (out / RESULTS_FILE).exists():
-        raise ReportError(f"{out} has no {RESULTS_FILE}: not a sweep directory "
-                          "(make one with macfsi sweep FILE --out DIR)")
+        raise ReportError(
+            f"{out} has no {RESULTS_FILE}: not a sweep directory (make one with macfsi sweep FILE --out DIR)"
+        )
     rows = read_results(out)
     scenes = _scenes(out, rows)
-    return [ReportPoint(pid, row.get("status", ""), row.get("reason", ""),
-                        _float(row.get("efficiency")), scenes[pid], _flat(scenes[pid]))
-            for pid, row in rows.items() if pid in scenes]
+    return [
+        ReportPoint(
+            pid,
+            row.get("status", ""),
+            row.get("reason", ""),
+            _float(row.get("efficiency")),
+            scenes[pid],
+            _flat(scenes[pid]),
+        )
+        for pid, row in rows.items()
+        if pid in scenes
+    ]
 
 
 def load_history(out: str | Path, pid: str) -> dict[str, np.ndarray]:
@@ -222,8 +232,9 @@ def same_except(a: Mapping[str, Any], b: Mapping[str, Any], exclude: Iterable[st
     return all(k in a and k in b and _close(a[k], b[k]) for k in keys)
 
 
-def group(points: Iterable[ReportPoint],
-          same: Callable[[ReportPoint, ReportPoint], bool]) -> list[list[ReportPoint]]:
+def group(
+    points: Iterable[ReportPoint], same: Callable[[ReportPoint, ReportPoint], bool]
+) -> list[list[ReportPoint]]:
     """Points in groups of mutually ``same`` ones (compared with each group's first point),
     in the order of their first members."""
     groups: list[list[ReportPoint]] = []
@@ -277,12 +288,19 @@ def _curve(points: Iterable[ReportPoint]) -> tuple[np.ndarray, np.ndarray, list[
     kept: list[ReportPoint] = []
     for p in pts:
         if kept and _close(kept[-1].omega_mu, p.omega_mu):
-            log.warning("points %s and %s have the same omega*mu; %s is left out of the curve",
-                        kept[-1].id, p.id, p.id)
+            log.warning(
+                "points %s and %s have the same omega*mu; %s is left out of the curve",
+                kept[-1].id,
+                p.id,
+                p.id,
+            )
             continue
         kept.append(p)
-    return (np.array([p.omega_mu for p in kept]), np.array([p.efficiency for p in kept]),
-            [p.id for p in kept])
+    return (
+        np.array([p.omega_mu for p in kept]),
+        np.array([p.efficiency for p in kept]),
+        [p.id for p in kept],
+    )
 
 
 def common_abscissae(xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
@@ -303,8 +321,9 @@ def common_abscissae(xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
     return np.clip(np.array(merged), lo, hi)
 
 
-def compare_sigma_curves(xa: np.ndarray, ya: np.ndarray, xb: np.ndarray,
-                         yb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def compare_sigma_curves(
+    xa: np.ndarray, ya: np.ndarray, xb: np.ndarray, yb: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Two Sigma(omega mu) curves on their common abscissae (linear interpolation).
 
     Parameters
@@ -344,15 +363,29 @@ def sigma_similarity(points: Sequence[ReportPoint], tolerance: float) -> dict[st
             if x.size == 0:
                 log.info("omega %.6g and %.6g rad/s: omega*mu ranges do not overlap", wa, wb)
                 continue
-            comparisons.append({
-                "group": describe(g[0], label_keys) or "all points",
-                "omega_a": wa, "omega_b": wb, "ids_a": ida, "ids_b": idb,
-                "n": int(x.size), "omega_mu": x.tolist(), "sigma_a": a.tolist(),
-                "sigma_b": b.tolist(), "metric": d, "holds": d <= tolerance})
+            comparisons.append(
+                {
+                    "group": describe(g[0], label_keys) or "all points",
+                    "omega_a": wa,
+                    "omega_b": wb,
+                    "ids_a": ida,
+                    "ids_b": idb,
+                    "n": int(x.size),
+                    "omega_mu": x.tolist(),
+                    "sigma_a": a.tolist(),
+                    "sigma_b": b.tolist(),
+                    "metric": d,
+                    "holds": d <= tolerance,
+                }
+            )
     metrics = [c["metric"] for c in comparisons]
-    return {"claim": "Sigma depends on omega and mu only through omega*mu (Eq. 6)",
-            "tolerance": tolerance, "verdict": verdict(metrics, tolerance),
-            "worst": max(metrics) if metrics else float("nan"), "comparisons": comparisons}
+    return {
+        "claim": "Sigma depends on omega and mu only through omega*mu (Eq. 6)",
+        "tolerance": tolerance,
+        "verdict": verdict(metrics, tolerance),
+        "worst": max(metrics) if metrics else float("nan"),
+        "comparisons": comparisons,
+    }
 
 
 # ---------------------------------------------------------------------- Eqs. 7-8
@@ -381,9 +414,13 @@ def normalised_response(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, 
     """
     w, mu, length = scene.loading.omega, scene.fluid.mu, scene.geometry.tube_half_length
     t = np.asarray(h["t"], dtype=float)
-    return {"t": t, "omega_t": w * t, "P": np.asarray(h["p_center"]) / (w * mu),
-            "V": np.asarray(h["v_exit"]) / (w * length),
-            "cycle": np.arange(len(t))[steady_cycle(t, scene.period)]}
+    return {
+        "t": t,
+        "omega_t": w * t,
+        "P": np.asarray(h["p_center"]) / (w * mu),
+        "V": np.asarray(h["v_exit"]) / (w * length),
+        "cycle": np.arange(len(t))[steady_cycle(t, scene.period)],
+    }
 
 
 def compare_scaled(a: Mapping[str, np.ndarray], b: Mapping[str, np.ndarray]) -> dict[str, Any]:
@@ -400,16 +437,18 @@ def compare_scaled(a: Mapping[str, np.ndarray], b: Mapping[str, np.ndarray]) -> 
     ia, ib = a["cycle"], b["cycle"]
     ta, tb = a["t"][ia], b["t"][ib]
     if ta.shape != tb.shape or not np.allclose(ta, tb, rtol=MATCH_RTOL, atol=0.0):
-        return {"error": f"steady cycles sampled at different times ({ta.size} and {tb.size} "
-                         "samples)"}
+        return {"error": f"steady cycles sampled at different times ({ta.size} and {tb.size} samples)"}
     # The initial state (step 0) has no fluid solution: its p_center and v_exit are empty.
     ok = np.all([np.isfinite(r[k][i]) for r, i in ((a, ia), (b, ib)) for k in ("P", "V")], axis=0)
     if not ok.any():
         return {"error": "no steady-cycle sample with p_center and v_exit in both runs"}
     ia, ib = ia[ok], ib[ok]
-    return {"n": int(ok.sum()), "n_missing": int((~ok).sum()),
-            "metric_P": relative_rms_difference(a["P"][ia], b["P"][ib]),
-            "metric_V": relative_rms_difference(a["V"][ia], b["V"][ib])}
+    return {
+        "n": int(ok.sum()),
+        "n_missing": int((~ok).sum()),
+        "metric_P": relative_rms_difference(a["P"][ia], b["P"][ib]),
+        "metric_V": relative_rms_difference(a["V"][ia], b["V"][ib]),
+    }
 
 
 def _responses(out: Path, points: Iterable[ReportPoint]) -> dict[str, dict[str, np.ndarray]]:
@@ -423,15 +462,16 @@ def _responses(out: Path, points: Iterable[ReportPoint]) -> dict[str, dict[str, 
     return responses
 
 
-def scaling_similarity(groups: Sequence[Sequence[ReportPoint]],
-                       responses: Mapping[str, Mapping[str, np.ndarray]],
-                       tolerance: float) -> dict[str, Any]:
+def scaling_similarity(
+    groups: Sequence[Sequence[ReportPoint]],
+    responses: Mapping[str, Mapping[str, np.ndarray]],
+    tolerance: float,
+) -> dict[str, Any]:
     """Eqs. 7-8: every pair within each scaled group (see :func:`scaled_groups`)."""
     comparisons = []
     for g in groups:
         for a, b in combinations(g, 2):
-            entry: dict[str, Any] = {"id_a": a.id, "id_b": b.id,
-                                     "scale": b.scene.fluid.mu / a.scene.fluid.mu}
+            entry: dict[str, Any] = {"id_a": a.id, "id_b": b.id, "scale": b.scene.fluid.mu / a.scene.fluid.mu}
             if a.id not in responses or b.id not in responses:
                 entry["error"] = "no history with p_center and v_exit over a full cycle"
             else:
@@ -440,15 +480,18 @@ def scaling_similarity(groups: Sequence[Sequence[ReportPoint]],
                 entry["holds"] = max(entry["metric_P"], entry["metric_V"]) <= tolerance
             comparisons.append(entry)
     metrics = [max(c["metric_P"], c["metric_V"]) for c in comparisons if "error" not in c]
-    return {"claim": "P/(omega mu) and V/(omega L_T) vs omega t are unchanged by scaling the "
-                     "solid moduli and mu together (Eqs. 7-8)",
-            "tolerance": tolerance, "verdict": verdict(metrics, tolerance),
-            "worst": max(metrics) if metrics else float("nan"), "comparisons": comparisons}
+    return {
+        "claim": "P/(omega mu) and V/(omega L_T) vs omega t are unchanged by scaling the "
+        "solid moduli and mu together (Eqs. 7-8)",
+        "tolerance": tolerance,
+        "verdict": verdict(metrics, tolerance),
+        "worst": max(metrics) if metrics else float("nan"),
+        "comparisons": comparisons,
+    }
 
 
 # ---------------------------------------------------------------------- plot data
-def sigma_plot_data(points: Sequence[ReportPoint], primary: str,
-                    min_curves: int = 1) -> dict[str, Any]:
+def sigma_plot_data(points: Sequence[ReportPoint], primary: str, min_curves: int = 1) -> dict[str, Any]:
     """Sigma vs omega * mu, one panel per group of scenes equal except mu and ``primary``,
     one curve per value of ``primary`` (``loading.omega`` or ``loading.amplitude_ratio``);
     only the panels with at least ``min_curves`` curves.
@@ -469,13 +512,25 @@ def sigma_plot_data(points: Sequence[ReportPoint], primary: str,
             marks: dict[str, list] = {CLOSED: [], "failed": []}
             for p in sorted(c, key=lambda p: p.omega_mu):
                 if p.status != FINISHED:
-                    marks[CLOSED if p.status == CLOSED else "failed"].append({
-                        "id": p.id, "status": p.status, "omega_mu": p.omega_mu,
-                        "sigma": p.efficiency if math.isfinite(p.efficiency) else None})
-            curves.append({"label": describe(c[0], [primary], unicode=True),
-                           "value": c[0].values[primary], "omega_mu": x.tolist(),
-                           "sigma": y.tolist(), "ids": ids, CLOSED: marks[CLOSED],
-                           "failed": marks["failed"]})
+                    marks[CLOSED if p.status == CLOSED else "failed"].append(
+                        {
+                            "id": p.id,
+                            "status": p.status,
+                            "omega_mu": p.omega_mu,
+                            "sigma": p.efficiency if math.isfinite(p.efficiency) else None,
+                        }
+                    )
+            curves.append(
+                {
+                    "label": describe(c[0], [primary], unicode=True),
+                    "value": c[0].values[primary],
+                    "omega_mu": x.tolist(),
+                    "sigma": y.tolist(),
+                    "ids": ids,
+                    CLOSED: marks[CLOSED],
+                    "failed": marks["failed"],
+                }
+            )
         panels.append({"title": describe(pts[0], panel_keys, unicode=True), "curves": curves})
     return {"primary": primary, "panels": panels}
 
@@ -521,8 +576,7 @@ def plot_sigma(data: Mapping[str, Any], path: Path) -> Path:
     panels = data["panels"]
     ncol = min(3, len(panels))
     nrow = math.ceil(len(panels) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(5.5 * ncol, 4.2 * nrow), dpi=110,
-                             squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.5 * ncol, 4.2 * nrow), dpi=110, squeeze=False)
     for ax, panel in zip(axes.flat, panels):
         bottom = blended_transform_factory(ax.transData, ax.transAxes)
         extra = at_bottom = False
@@ -530,34 +584,56 @@ def plot_sigma(data: Mapping[str, Any], path: Path) -> Path:
             # Curves that coincide (the point of Eq. 6) stay visible: open markers of
             # decreasing size and different line styles.
             color = f"C{i % 10}"
-            ax.plot(np.array(c["omega_mu"]) / math.pi, c["sigma"], color=color,
-                    marker="osD^v<>p"[i % 8], ms=max(9 - 1.5 * i, 3), mfc="none",
-                    ls=("-", "--", ":", "-.")[i % 4], lw=1.3, label=c["label"])
+            ax.plot(
+                np.array(c["omega_mu"]) / math.pi,
+                c["sigma"],
+                color=color,
+                marker="osD^v<>p"[i % 8],
+                ms=max(9 - 1.5 * i, 3),
+                mfc="none",
+                ls=("-", "--", ":", "-.")[i % 4],
+                lw=1.3,
+                label=c["label"],
+            )
             for kind, marker in ((CLOSED, "v"), ("failed", "X")):
                 for m in c[kind]:
                     extra = True
                     x = m["omega_mu"] / math.pi
                     if m["sigma"] is None:
                         at_bottom = True
-                        ax.plot([x], [0.03], marker, color=color, ms=8, transform=bottom,
-                                clip_on=False)
+                        ax.plot([x], [0.03], marker, color=color, ms=8, transform=bottom, clip_on=False)
                     else:
                         ax.plot([x], [m["sigma"]], marker, color=color, ms=8)
         handles, _ = ax.get_legend_handles_labels()
         if extra:
-            handles += [Line2D([], [], ls="", marker="v", color="k", ms=7,
-                               label="closed (contact not modelled)"),
-                        Line2D([], [], ls="", marker="X", color="k", ms=7,
-                               label="failed (diverged, solver failure, error)")]
+            handles += [
+                Line2D([], [], ls="", marker="v", color="k", ms=7, label="closed (contact not modelled)"),
+                Line2D(
+                    [],
+                    [],
+                    ls="",
+                    marker="X",
+                    color="k",
+                    ms=7,
+                    label="failed (diverged, solver failure, error)",
+                ),
+            ]
         if at_bottom:
-            ax.text(0.99, 0.07, "markers on the bottom edge: no Σ", transform=ax.transAxes,
-                    ha="right", fontsize=7, color="0.4")
+            ax.text(
+                0.99,
+                0.07,
+                "markers on the bottom edge: no Σ",
+                transform=ax.transAxes,
+                ha="right",
+                fontsize=7,
+                color="0.4",
+            )
         ax.legend(handles=handles, fontsize=7, loc="best", framealpha=0.6)
         ax.set_xlabel("ω μ / π  (Pa)")
         ax.set_ylabel("single-cycle efficiency Σ")
         ax.set_title(panel["title"] or "Σ vs ω μ", fontsize=10)
         ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(panels):]:
+    for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     fig.tight_layout()
     fig.savefig(path)
@@ -565,24 +641,26 @@ def plot_sigma(data: Mapping[str, Any], path: Path) -> Path:
     return Path(path)
 
 
-def plot_scaled(group_pts: Sequence[ReportPoint],
-                responses: Mapping[str, Mapping[str, np.ndarray]], path: Path) -> Path:
+def plot_scaled(
+    group_pts: Sequence[ReportPoint], responses: Mapping[str, Mapping[str, np.ndarray]], path: Path
+) -> Path:
     """P/(omega mu) and V/(omega L_T) vs omega t of a scaled group, steady cycle shaded."""
     plt = _pyplot()
     fig, (ax_p, ax_v) = plt.subplots(2, 1, figsize=(6.5, 6.0), dpi=110, sharex=True)
     mu0 = group_pts[0].scene.fluid.mu
     for i, p in enumerate(group_pts):
         r = responses[p.id]
-        label = (f"{p.id}: E_tube = {p.scene.tube.E / 1e6:.5g} MPa, G = "
-                 f"{p.scene.matrix.G / 1e6:.5g} MPa, μ = {p.scene.fluid.mu:.5g} Pa s "
-                 f"(x{p.scene.fluid.mu / mu0:.4g})")
+        label = (
+            f"{p.id}: E_tube = {p.scene.tube.E / 1e6:.5g} MPa, G = "
+            f"{p.scene.matrix.G / 1e6:.5g} MPa, μ = {p.scene.fluid.mu:.5g} Pa s "
+            f"(x{p.scene.fluid.mu / mu0:.4g})"
+        )
         style = dict(color=f"C{i % 10}", ls=("-", "--", ":", "-.")[i % 4], lw=1.5)
         ax_p.plot(r["omega_t"], r["P"], label=label, **style)
         ax_v.plot(r["omega_t"], r["V"], **style)
     r0 = responses[group_pts[0].id]
     for ax in (ax_p, ax_v):
-        ax.axvspan(r0["omega_t"][r0["cycle"][0]], r0["omega_t"][r0["cycle"][-1]], color="0.9",
-                   zorder=0)
+        ax.axvspan(r0["omega_t"][r0["cycle"][0]], r0["omega_t"][r0["cycle"][-1]], color="0.9", zorder=0)
         ax.grid(alpha=0.3)
     ax_p.set_ylabel("P / (ω μ)  at the tube centre")
     ax_v.set_ylabel("V / (ω L_T)  at the exit")
@@ -602,10 +680,18 @@ def _scaled_name(group_pts: Sequence[ReportPoint]) -> str:
 
 # ---------------------------------------------------------------------- report
 def _point_entry(p: ReportPoint) -> dict[str, Any]:
-    return {"id": p.id, "status": p.status, "reason": p.reason, "omega": p.omega,
-            "mu": p.scene.fluid.mu, "omega_mu": p.omega_mu,
-            "amplitude_ratio": p.scene.loading.amplitude_ratio, "tube_E": p.scene.tube.E,
-            "matrix_G": p.scene.matrix.G, "efficiency": p.efficiency}
+    return {
+        "id": p.id,
+        "status": p.status,
+        "reason": p.reason,
+        "omega": p.omega,
+        "mu": p.scene.fluid.mu,
+        "omega_mu": p.omega_mu,
+        "amplitude_ratio": p.scene.loading.amplitude_ratio,
+        "tube_E": p.scene.tube.E,
+        "matrix_G": p.scene.matrix.G,
+        "efficiency": p.efficiency,
+    }
 
 
 def _tolerances(tolerance: float | None) -> tuple[float, float]:
@@ -616,8 +702,7 @@ def _tolerances(tolerance: float | None) -> tuple[float, float]:
     return tolerance, tolerance
 
 
-def build_report(out: str | Path, tolerance: float | None = None,
-                 plots: bool = True) -> dict[str, Any]:
+def build_report(out: str | Path, tolerance: float | None = None, plots: bool = True) -> dict[str, Any]:
     """Metrics, verdicts and (with ``plots``) the PNGs in ``out/report/`` of a sweep directory.
 
     Parameters
@@ -639,12 +724,16 @@ def build_report(out: str | Path, tolerance: float | None = None,
     groups = scaled_groups(points)
     responses = _responses(out, [p for g in groups for p in g])
     report: dict[str, Any] = {
-        "directory": str(out), "metric": METRIC_TEXT,
+        "directory": str(out),
+        "metric": METRIC_TEXT,
         "tolerances": {"sigma": tol_sigma, "pv": tol_pv, "overridden": tolerance is not None},
-        "counts": counts, "points": [_point_entry(p) for p in points],
+        "counts": counts,
+        "points": [_point_entry(p) for p in points],
         "eq6": sigma_similarity(points, tol_sigma),
         "eq7_8": scaling_similarity(groups, responses, tol_pv),
-        "plots": {}, "plot_files": []}
+        "plots": {},
+        "plot_files": [],
+    }
     if not plots:
         return report
     plot_dir = out / PLOTS_DIR
@@ -656,8 +745,7 @@ def build_report(out: str | Path, tolerance: float | None = None,
     for g in groups:
         if all(p.id in responses for p in g):
             path = plot_scaled(g, responses, plot_dir / _scaled_name(g))
-            report["plots"][path.stem] = {"file": str(path.relative_to(out)),
-                                          "ids": [p.id for p in g]}
+            report["plots"][path.stem] = {"file": str(path.relative_to(out)), "ids": [p.id for p in g]}
             report["plot_files"].append(str(path.relative_to(out)))
     return report
 
@@ -681,45 +769,74 @@ def _pct(x: float | None) -> str:
 
 def format_report(report: Mapping[str, Any]) -> str:
     """The report as Markdown tables (also readable as plain text)."""
-    lines = [f"# macfsi report: {report['directory']}", "",
-             "Points: " + ", ".join(f"{n} {s}" for s, n in report["counts"].items()), "",
-             "| id | status | omega/pi (rad/s) | mu (Pa s) | omega*mu/pi (Pa) | A/H | Sigma | reason |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# macfsi report: {report['directory']}",
+        "",
+        "Points: " + ", ".join(f"{n} {s}" for s, n in report["counts"].items()),
+        "",
+        "| id | status | omega/pi (rad/s) | mu (Pa s) | omega*mu/pi (Pa) | A/H | Sigma | reason |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for p in report["points"]:
         sigma = "-" if not math.isfinite(p["efficiency"]) else f"{p['efficiency']:.4f}"
         if p["status"] != FINISHED and sigma != "-":
             sigma = f"({sigma}, partial)"
-        lines.append(f"| {p['id']} | {p['status']} | {p['omega'] / math.pi:.6g} | {p['mu']:.6g} | "
-                     f"{p['omega_mu'] / math.pi:.6g} | {p['amplitude_ratio']:.6g} | {sigma} | "
-                     f"{p['reason'][:80]} |")
+        lines.append(
+            f"| {p['id']} | {p['status']} | {p['omega'] / math.pi:.6g} | {p['mu']:.6g} | "
+            f"{p['omega_mu'] / math.pi:.6g} | {p['amplitude_ratio']:.6g} | {sigma} | "
+            f"{p['reason'][:80]} |"
+        )
     e6 = report["eq6"]
-    lines += ["", f"## {e6['claim']}", "",
-              f"Metric {report['metric']} of the two Sigma(omega mu) curves on their common "
-              f"omega*mu values; tolerance {_pct(e6['tolerance'])}.", "",
-              "| group | omega_a/pi | omega_b/pi | n | d | verdict |", "|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        f"## {e6['claim']}",
+        "",
+        f"Metric {report['metric']} of the two Sigma(omega mu) curves on their common "
+        f"omega*mu values; tolerance {_pct(e6['tolerance'])}.",
+        "",
+        "| group | omega_a/pi | omega_b/pi | n | d | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
     for c in e6["comparisons"]:
-        lines.append(f"| {c['group']} | {c['omega_a'] / math.pi:.6g} | {c['omega_b'] / math.pi:.6g} "
-                     f"| {c['n']} | {_pct(c['metric'])} | {'holds' if c['holds'] else 'does not hold'} |")
-    lines += ["", f"**Eq. 6: {e6['verdict']}** (worst d {_pct(e6['worst'])}, tolerance "
-                  f"{_pct(e6['tolerance'])})."]
+        lines.append(
+            f"| {c['group']} | {c['omega_a'] / math.pi:.6g} | {c['omega_b'] / math.pi:.6g} "
+            f"| {c['n']} | {_pct(c['metric'])} | {'holds' if c['holds'] else 'does not hold'} |"
+        )
+    lines += [
+        "",
+        f"**Eq. 6: {e6['verdict']}** (worst d {_pct(e6['worst'])}, tolerance {_pct(e6['tolerance'])}).",
+    ]
     e7 = report["eq7_8"]
-    lines += ["", f"## {e7['claim']}", "",
-              f"Metric {report['metric']} over the steady cycle; tolerance {_pct(e7['tolerance'])}.",
-              "", "| pair | scale | n | d P/(omega mu) | d V/(omega L_T) | verdict |",
-              "|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        f"## {e7['claim']}",
+        "",
+        f"Metric {report['metric']} over the steady cycle; tolerance {_pct(e7['tolerance'])}.",
+        "",
+        "| pair | scale | n | d P/(omega mu) | d V/(omega L_T) | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
     for c in e7["comparisons"]:
         if "error" in c:
-            lines.append(f"| {c['id_a']}, {c['id_b']} | {c['scale']:.6g} | - | - | - | "
-                         f"not compared: {c['error']} |")
+            lines.append(
+                f"| {c['id_a']}, {c['id_b']} | {c['scale']:.6g} | - | - | - | not compared: {c['error']} |"
+            )
         else:
             n = f"{c['n']}" + (f" ({c['n_missing']} empty left out)" if c["n_missing"] else "")
-            lines.append(f"| {c['id_a']}, {c['id_b']} | {c['scale']:.6g} | {n} | "
-                         f"{_pct(c['metric_P'])} | {_pct(c['metric_V'])} | "
-                         f"{'holds' if c['holds'] else 'does not hold'} |")
-    lines += ["", f"**Eqs. 7-8: {e7['verdict']}** (worst d {_pct(e7['worst'])}, tolerance "
-                  f"{_pct(e7['tolerance'])})."]
-    lines += ["", "## Plots", ""] + [f"- {f}" for f in report["plot_files"]] \
+            lines.append(
+                f"| {c['id_a']}, {c['id_b']} | {c['scale']:.6g} | {n} | "
+                f"{_pct(c['metric_P'])} | {_pct(c['metric_V'])} | "
+                f"{'holds' if c['holds'] else 'does not hold'} |"
+            )
+    lines += [
+        "",
+        f"**Eqs. 7-8: {e7['verdict']}** (worst d {_pct(e7['worst'])}, tolerance {_pct(e7['tolerance'])}).",
+    ]
+    lines += (
+        ["", "## Plots", ""]
+        + [f"- {f}" for f in report["plot_files"]]
         + (["- none"] if not report["plot_files"] else [])
+    )
     return "\n".join(lines) + "\n"
 
 

@@ -25,8 +25,14 @@ from orchestrator.problem.scene import Scene
 __all__ = ["RunFailed", "RunResult", "run_scene"]
 
 
-def run_scene(scene: Scene, out: str | Path, resume: bool = False, progress: bool = True,
-              existing_case: bool = False, check: bool = True) -> RunResult:
+def run_scene(
+    scene: Scene,
+    out: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    existing_case: bool = False,
+    check: bool = True,
+) -> RunResult:
     """Run (or resume) ``scene`` in ``out`` with the model its fidelity names.
 
     Parameters
@@ -61,8 +67,7 @@ def run_scene(scene: Scene, out: str | Path, resume: bool = False, progress: boo
         else:
             from orchestrator.models.fsi import run_coupled
 
-            result = run_coupled(scene, out, resume=resume, progress=progress,
-                                 existing_case=existing_case)
+            result = run_coupled(scene, out, resume=resume, progress=progress, existing_case=existing_case)
     except RunFailed:
         _record_fidelity(Path(out), fidelity)
         raise

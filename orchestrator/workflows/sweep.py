@@ -107,8 +107,16 @@ POINTS_FILE = "points.csv"
 RESULTS_FILE = "results.csv"
 SWEEP_RECORD = "sweep.json"
 #: Figures taken from each point's summary.json (nan when a run has none, e.g. < 1 cycle).
-FIGURES = ("efficiency", "energy_dissipated", "energy_input", "max_p_center", "max_v_exit",
-           "closure_mid", "closure_exit", "mean_coupling_iterations")
+FIGURES = (
+    "efficiency",
+    "energy_dissipated",
+    "energy_input",
+    "max_p_center",
+    "max_v_exit",
+    "closure_mid",
+    "closure_exit",
+    "mean_coupling_iterations",
+)
 RESULT_TAIL = ("status", "reason", *FIGURES, "steps", "wall_time_s")
 
 
@@ -125,7 +133,7 @@ class SweepFileError(SweepError, ValueError):
 @dataclass(frozen=True)
 class SweepPoint:
     id: str
-    params: dict[str, Any]   # grid key -> value as written in the sweep file
+    params: dict[str, Any]  # grid key -> value as written in the sweep file
     scene: Scene
 
 
@@ -133,8 +141,8 @@ class SweepPoint:
 class Sweep:
     path: Path
     name: str
-    keys: tuple[str, ...]    # the grid keys (columns of points.csv / results.csv)
-    fixed: dict[str, Any]    # the [set] overrides
+    keys: tuple[str, ...]  # the grid keys (columns of points.csv / results.csv)
+    fixed: dict[str, Any]  # the [set] overrides
     points: tuple[SweepPoint, ...]
 
 
@@ -156,8 +164,9 @@ def _flatten(table: Mapping[str, Any], where: str, prefix: str = "") -> dict[str
 def _axes(grid: Mapping[str, Any], path: Path) -> tuple[dict[str, list], dict[str, list]]:
     unknown = set(grid) - {"product", "zip"}
     if unknown:
-        raise SweepFileError(f"sweep file {path}: unknown [grid] entries {sorted(unknown)}; "
-                             "valid: product, zip")
+        raise SweepFileError(
+            f"sweep file {path}: unknown [grid] entries {sorted(unknown)}; valid: product, zip"
+        )
     axes = {}
     for kind in ("product", "zip"):
         table = grid.get(kind, {})
@@ -166,8 +175,9 @@ def _axes(grid: Mapping[str, Any], path: Path) -> tuple[dict[str, list], dict[st
         axes[kind] = _flatten(table, f"grid.{kind}")
         for key, values in axes[kind].items():
             if not isinstance(values, list) or not values:
-                raise SweepFileError(f"sweep file {path}: grid.{kind}.{key} = {values!r} must be a "
-                                     "non-empty list of values")
+                raise SweepFileError(
+                    f"sweep file {path}: grid.{kind}.{key} = {values!r} must be a non-empty list of values"
+                )
     lengths = {key: len(v) for key, v in axes["zip"].items()}
     if len(set(lengths.values())) > 1:
         raise SweepFileError(f"sweep file {path}: the grid.zip lists have different lengths {lengths}")
@@ -189,8 +199,9 @@ def _positive(value: Any, key: str, unit: str) -> float:
     except ValueError as exc:
         raise SceneError(str(exc)) from None
     if not (math.isfinite(x) and x > 0):
-        raise SceneError(f"{key} = {value!r} must be a finite number > 0"
-                         + ("" if unit == "1" else f" ({unit})"))
+        raise SceneError(
+            f"{key} = {value!r} must be a finite number > 0" + ("" if unit == "1" else f" ({unit})")
+        )
     return x
 
 
@@ -250,11 +261,13 @@ def load_sweep(path: str | Path, check: bool = True) -> Sweep:
     data = _read_toml(path, "sweep file")
     unknown = set(data) - {"base", "name", "set", "grid"}
     if unknown:
-        raise SweepFileError(f"sweep file {path}: unknown keys {sorted(unknown)}; "
-                             "valid: base, name, set, grid")
+        raise SweepFileError(
+            f"sweep file {path}: unknown keys {sorted(unknown)}; valid: base, name, set, grid"
+        )
     if not isinstance(data.get("base"), str):
-        raise SweepFileError(f"sweep file {path}: base = \"scene.toml\" (relative to the sweep "
-                             "file) is required")
+        raise SweepFileError(
+            f'sweep file {path}: base = "scene.toml" (relative to the sweep file) is required'
+        )
     base = _read_toml(path.parent / data["base"], f"sweep file {path}: base scene")
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name:
@@ -293,7 +306,7 @@ def _check_feasible(points: list[SweepPoint]) -> None:
     from orchestrator.models.feasibility import FeasibilityCheck, InfeasibleScene
 
     checker = FeasibilityCheck()
-    checker.prepare(p.scene for p in points)   # one ramp per section, to its largest |A/H|
+    checker.prepare(p.scene for p in points)  # one ramp per section, to its largest |A/H|
     refused = []
     for p in points:
         try:
@@ -357,16 +370,26 @@ def _check_directory(sweep: Sweep, out: Path) -> None:
         old = json.loads(path.read_text())["points"]
         for pid, scene in new["points"].items():
             if pid in old and old[pid] != scene:
-                diff = [f"{s}.{k}" for s in scene if isinstance(scene[s], dict)
-                        for k in scene[s] if old[pid].get(s, {}).get(k) != scene[s][k]]
-                raise SweepError(f"{out} was made by a different sweep: point {pid} differs in "
-                                 f"{', '.join(diff) or 'its scene'}; use another --out")
+                diff = [
+                    f"{s}.{k}"
+                    for s in scene
+                    if isinstance(scene[s], dict)
+                    for k in scene[s]
+                    if old[pid].get(s, {}).get(k) != scene[s][k]
+                ]
+                raise SweepError(
+                    f"{out} was made by a different sweep: point {pid} differs in "
+                    f"{', '.join(diff) or 'its scene'}; use another --out"
+                )
         if set(old) - set(new["points"]):
-            raise SweepError(f"{out} was made by a different sweep (it has points "
-                             f"{sorted(set(old) - set(new['points']))}); use another --out")
+            raise SweepError(
+                f"{out} was made by a different sweep (it has points "
+                f"{sorted(set(old) - set(new['points']))}); use another --out"
+            )
     _atomic_write(path, json.dumps(new, indent=1) + "\n")
-    _atomic_write(out / POINTS_FILE, _csv_text(("id", *sweep.keys),
-                                               [{"id": p.id} | p.params for p in sweep.points]))
+    _atomic_write(
+        out / POINTS_FILE, _csv_text(("id", *sweep.keys), [{"id": p.id} | p.params for p in sweep.points])
+    )
 
 
 # ---------------------------------------------------------------------- running
@@ -379,7 +402,7 @@ CONNECT_TIMEOUT_S = 10.0
 #: What a backend yields as each point completes: the point and a call returning its row
 #: (raising when the worker died or the task was lost).
 _Completed = Iterator[tuple[SweepPoint, Callable[[], dict[str, Any]]]]
-_Task = tuple[SweepPoint, str, bool]   # point, absolute case directory, resume
+_Task = tuple[SweepPoint, str, bool]  # point, absolute case directory, resume
 
 
 def _single_thread_env() -> None:
@@ -465,23 +488,29 @@ def run_point(scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
     out = case.parent.parent
     try:
         if not (out / SWEEP_RECORD).exists():
-            summary = {"status": "error",
-                       "reason": f"the sweep directory {out} is not visible on "
-                                 f"{socket.gethostname()}: it must be on a filesystem shared "
-                                 "by every worker, at the same path"}
+            summary = {
+                "status": "error",
+                "reason": f"the sweep directory {out} is not visible on "
+                f"{socket.gethostname()}: it must be on a filesystem shared "
+                "by every worker, at the same path",
+            }
         else:
             with _point_lock(case) as held:
                 if held:
                     summary = _run_summary(scene, case, resume)
                 else:
-                    summary = {"status": "busy",
-                               "reason": f"{case} is being run by another process (e.g. a "
-                                         "Dask task of an interrupted sweep); rerun when it "
-                                         "has stopped"}
+                    summary = {
+                        "status": "busy",
+                        "reason": f"{case} is being run by another process (e.g. a "
+                        "Dask task of an interrupted sweep); rerun when it "
+                        "has stopped",
+                    }
     except Exception as exc:  # any failure of one point is recorded, the sweep goes on
         summary = {"status": "error", "reason": f"{type(exc).__name__}: {exc}"}
-    row = {"status": summary.get("status", "error"),
-           "reason": " ".join(str(summary.get("reason", "")).split())}
+    row = {
+        "status": summary.get("status", "error"),
+        "reason": " ".join(str(summary.get("reason", "")).split()),
+    }
     for key in FIGURES:
         value = summary.get(key)
         row[key] = float(value) if isinstance(value, (int, float)) else float("nan")
@@ -490,13 +519,14 @@ def run_point(scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
     return row
 
 
-def _pool_results(tasks: list[_Task], runner: Callable[[Scene, str, bool], dict],
-                  workers: int) -> _Completed:
+def _pool_results(tasks: list[_Task], runner: Callable[[Scene, str, bool], dict], workers: int) -> _Completed:
     """Run ``tasks`` in a local pool of spawned processes; yield them as they complete."""
     # spawn: clean workers (no inherited threads or BLAS state from this process)
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)),
-                               mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init)
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(tasks)),
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_worker_init,
+    )
     try:
         futures = {pool.submit(runner, p.scene, case, resume): p for p, case, resume in tasks}
         pending = set(futures)
@@ -516,8 +546,9 @@ def _pool_results(tasks: list[_Task], runner: Callable[[Scene, str, bool], dict]
         pool.shutdown(wait=True)
 
 
-def _dask_results(client: Any, tasks: list[_Task], runner: Callable[[Scene, str, bool], dict],
-                  prefix: str) -> _Completed:
+def _dask_results(
+    client: Any, tasks: list[_Task], runner: Callable[[Scene, str, bool], dict], prefix: str
+) -> _Completed:
     """Submit ``tasks`` to a Dask cluster, one task per point; yield them as they complete."""
     from distributed import as_completed
 
@@ -545,31 +576,40 @@ def _connect(scheduler: Any, timeout: float) -> tuple[Any, bool]:
     try:
         from distributed import Client
     except ImportError:
-        raise SweepError(f"--scheduler {scheduler}: Dask is not installed "
-                         "(pip install 'dask[distributed]')") from None
+        raise SweepError(
+            f"--scheduler {scheduler}: Dask is not installed (pip install 'dask[distributed]')"
+        ) from None
     if isinstance(scheduler, Client):
         return scheduler, False
     try:
         client = Client(scheduler, timeout=timeout, set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as exc:
-        raise SweepError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler there "
-                         f"within {timeout:g} s ({exc}); start one with `dask scheduler` "
-                         "and workers with `dask worker ADDRESS --nthreads 1`") from None
+        raise SweepError(
+            f"--scheduler {scheduler}: cannot connect to a Dask scheduler there "
+            f"within {timeout:g} s ({exc}); start one with `dask scheduler` "
+            "and workers with `dask worker ADDRESS --nthreads 1`"
+        ) from None
     return client, True
 
 
 @dataclass(frozen=True)
 class SweepOutcome:
     out: Path
-    ran: list[str]           # ids run this time
-    skipped: list[str]       # ids already finished
-    failed: list[str]        # ids whose row is not finished (after this run)
+    ran: list[str]  # ids run this time
+    skipped: list[str]  # ids already finished
+    failed: list[str]  # ids whose row is not finished (after this run)
     results_path: Path
 
 
-def run_sweep(sweep: Sweep, out: str | Path, workers: int = 1, progress: bool = True,
-              runner: Callable[[Scene, str, bool], dict] = run_point,
-              scheduler: Any = None, connect_timeout: float | None = None) -> SweepOutcome:
+def run_sweep(
+    sweep: Sweep,
+    out: str | Path,
+    workers: int = 1,
+    progress: bool = True,
+    runner: Callable[[Scene, str, bool], dict] = run_point,
+    scheduler: Any = None,
+    connect_timeout: float | None = None,
+) -> SweepOutcome:
     """Run every point of ``sweep`` not yet finished in ``out``.
 
     ``results.csv`` is rewritten atomically after each point (either backend). Points whose
@@ -614,8 +654,14 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int = 1, progress: bool = 
             client.close()
 
 
-def _run_sweep(sweep: Sweep, out: Path, workers: int, progress: bool,
-               runner: Callable[[Scene, str, bool], dict], client: Any) -> SweepOutcome:
+def _run_sweep(
+    sweep: Sweep,
+    out: Path,
+    workers: int,
+    progress: bool,
+    runner: Callable[[Scene, str, bool], dict],
+    client: Any,
+) -> SweepOutcome:
     from tqdm import tqdm
 
     out.mkdir(parents=True, exist_ok=True)
@@ -627,7 +673,7 @@ def _run_sweep(sweep: Sweep, out: Path, workers: int, progress: bool,
     tasks = []
     for p in sweep.points:
         if p.id not in skipped:
-            case = out.resolve() / POINTS_DIR / p.id   # absolute: workers' cwd may differ
+            case = out.resolve() / POINTS_DIR / p.id  # absolute: workers' cwd may differ
             tasks.append((p, str(case), checkpoint_path(case).exists()))
 
     def write() -> None:
@@ -639,14 +685,18 @@ def _run_sweep(sweep: Sweep, out: Path, workers: int, progress: bool,
     if tasks and client is not None:
         if not client.scheduler_info().get("workers"):
             log.warning("the Dask scheduler has no workers yet; the points wait for some")
-        prefix = f"{sweep.name}-{uuid.uuid4().hex[:8]}"   # unique per run: no stale results
+        prefix = f"{sweep.name}-{uuid.uuid4().hex[:8]}"  # unique per run: no stale results
         completed = _dask_results(client, tasks, runner, prefix)
     elif tasks:
         completed = _pool_results(tasks, runner, workers)
     else:
         completed = (done for done in ())
-    with tqdm(total=len(sweep.points), initial=len(skipped), desc=sweep.name, unit="point",
-              disable=not progress) as bar, contextlib.closing(completed):
+    with (
+        tqdm(
+            total=len(sweep.points), initial=len(skipped), desc=sweep.name, unit="point", disable=not progress
+        ) as bar,
+        contextlib.closing(completed),
+    ):
         for p, result in completed:
             try:
                 row = result()
