@@ -19,7 +19,8 @@ from orchestrator.coupling import CouplingOptions, InadmissibleIterate, make_acc
 from orchestrator.models.driver import CLOSURE_LIMIT, RunFailed
 from orchestrator.models.fsi import openfoam_run
 from orchestrator.models.solid_cell import SolidCell
-from orchestrator.outputs.history import HISTORY_FILE, read_history
+from orchestrator.outputs.history import read_history
+from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.outputs.summary import cycle_figures
 from orchestrator.problem.mesh import LEVELS, build_meshes
 from orchestrator.problem.scene import load_scene

@@ -15,7 +15,8 @@ import pytest
 
 from orchestrator.models.driver import RunFailed
 from orchestrator.models.fsi import openfoam_run
-from orchestrator.outputs.history import HISTORY_FILE, read_history
+from orchestrator.outputs.history import read_history
+from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.problem.scene import load_scene
 
 pytestmark = pytest.mark.openfoam

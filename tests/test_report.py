@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from orchestrator.outputs.history import HISTORY_FILE, History
+from orchestrator.outputs.history import History
+from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.problem.scene import Scene, scene_to_dict, write_scene
 from orchestrator.workflows.cli import main
 from orchestrator.workflows.report import (

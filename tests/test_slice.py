@@ -24,7 +24,8 @@ from orchestrator.models.slice import (
     flow_step,
     run_slice,
 )
-from orchestrator.outputs.history import HISTORY_FILE, read_history
+from orchestrator.outputs.history import read_history
+from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.problem.mesh import build_section_meshes
 from orchestrator.problem.scene import SceneError, load_scene
 

@@ -11,8 +11,8 @@ import numpy as np
 from tqdm import tqdm
 
 from orchestrator.models.solid_cell import SolidCell
-from orchestrator.outputs.history import HISTORY_FILE, History
-from orchestrator.outputs.layout import SCENE_FILE, SOLID_SERIES
+from orchestrator.outputs.history import History
+from orchestrator.outputs.layout import HISTORY_FILE, SCENE_FILE, SOLID_SERIES
 from orchestrator.outputs.vtk_series import VtuSeries
 from orchestrator.problem.mesh import build_meshes
 from orchestrator.problem.scene import Scene, write_scene

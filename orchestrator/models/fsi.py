@@ -79,8 +79,8 @@ from orchestrator.models.driver import (
 from orchestrator.models.foam_fluid import FoamFluid, case_is_current, fluid_config, fluid_hexmesh
 from orchestrator.models.solid_cell import CellSolid, Closure, SolidCell
 from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint
-from orchestrator.outputs.history import HISTORY_FILE, History
-from orchestrator.outputs.layout import FLUID_DIR, SCENE_FILE, SOLID_SERIES, checkpoint_path
+from orchestrator.outputs.history import History
+from orchestrator.outputs.layout import FLUID_DIR, HISTORY_FILE, SCENE_FILE, SOLID_SERIES, checkpoint_path
 from orchestrator.outputs.vtk_series import VtuSeries
 from orchestrator.problem.mesh import build_meshes
 from orchestrator.problem.scene import Scene, write_scene

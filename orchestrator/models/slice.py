@@ -57,8 +57,8 @@ from orchestrator.models.driver import (
 )
 from orchestrator.models.solid_cell import materials
 from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint
-from orchestrator.outputs.history import HISTORY_FILE, History
-from orchestrator.outputs.layout import SLICE_TABLE_FILE
+from orchestrator.outputs.history import History
+from orchestrator.outputs.layout import HISTORY_FILE, SLICE_TABLE_FILE
 from orchestrator.problem.fidelity import choose_fidelity
 from orchestrator.problem.mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
 from orchestrator.problem.scene import Scene, SceneError, scene_to_dict

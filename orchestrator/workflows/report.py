@@ -48,7 +48,8 @@ from typing import Any
 import numpy as np
 
 from orchestrator.outputs.energy import steady_cycle
-from orchestrator.outputs.history import HISTORY_FILE, read_history
+from orchestrator.outputs.history import read_history
+from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.problem.scene import SECTIONS, Scene, SceneError, load_scene, scene_from_dict, scene_to_dict
 from orchestrator.workflows.sweep import POINTS_DIR, RESULTS_FILE, SWEEP_RECORD, read_results
 

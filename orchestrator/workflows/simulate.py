@@ -19,7 +19,8 @@ from pathlib import Path
 from orchestrator.coupling.participants import FluidFailed, ParticipantError
 from orchestrator.models.driver import RunFailed, RunResult
 from orchestrator.models.feasibility import check_feasible
-from orchestrator.outputs.summary import SUMMARY_FILE, write_summary
+from orchestrator.outputs.layout import SUMMARY_FILE
+from orchestrator.outputs.summary import write_summary
 from orchestrator.problem.scene import Scene
 
 __all__ = ["RunFailed", "RunResult", "run_scene"]
