@@ -231,3 +231,19 @@ def test_the_predictor_drops_its_order_rather_than_extrapolate_past_the_limit(tm
     with pytest.raises(CavityClosed) as err:
         run._predictor()
     assert err.value.details["stage"] == "predictor" and err.value.status == "closed"
+
+
+def test_a_checkpoint_of_another_model_or_format_is_refused_not_misread(straight, tmp_path):
+    """Resuming a 3D run from a slice model's checkpoint (or from one of another format)
+    stops with a CheckpointError naming the file and what it holds."""
+    import shutil
+
+    from orchestrator.outputs.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+
+    s, ref, _ = straight
+    shutil.copytree(ref, tmp_path / "run")
+    arrays, meta = load_checkpoint(tmp_path / "run", "3d")
+    meta = {k: v for k, v in meta.items() if k not in ("format", "model")}
+    save_checkpoint(tmp_path / "run", "slice", arrays, meta)
+    with pytest.raises(CheckpointError, match=r"state\.npz is a checkpoint of format 2 of a 'slice' run"):
+        squeeze_film_run(s, tmp_path / "run", resume=True)

@@ -154,10 +154,10 @@ class CoupledRun:
         arrays = {f"solid_{k}": v for k, v in self.solid.restart_token().items()}
         arrays["previous"] = np.array(self.previous[-PREDICTOR_HISTORY:])
         arrays |= {f"qn_{k}": v for k, v in self.accelerator.state().items()}
-        save_checkpoint(self.out, arrays, meta)
+        save_checkpoint(self.out, self.model, arrays, meta)
 
     def _load_checkpoint(self) -> None:
-        arrays, meta = load_checkpoint(self.out)
+        arrays, meta = load_checkpoint(self.out, self.model)
         self.step = int(meta["step"])
         self.fluid_work = float(meta["fluid_work"])
         self.closure_max = dict(meta["closure_max"])

@@ -586,7 +586,7 @@ class SliceRun:
         self.history = History(self.out / HISTORY_FILE, RUN_COLUMNS, resume=resuming)
         self.table = self._table(grow=0)
         if resuming:
-            arrays, meta = load_checkpoint(self.out)
+            arrays, meta = load_checkpoint(self.out, self.model)
             self.step, self.p, self.eps = int(meta["step"]), arrays["p"], arrays["eps"]
             self.exit_flow, self.fluid_work = float(meta["exit_flow"]), float(meta["fluid_work"])
             self.closure_max = dict(meta["closure_max"])
@@ -742,6 +742,7 @@ class SliceRun:
     def _save_checkpoint(self) -> None:
         save_checkpoint(
             self.out,
+            self.model,
             {"p": self.p, "eps": self.eps},
             {
                 "step": self.step,

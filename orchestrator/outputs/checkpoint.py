@@ -18,15 +18,24 @@ import numpy as np
 from orchestrator.outputs.layout import CHECKPOINT_DIR, CHECKPOINT_FILE, CHECKPOINT_META, checkpoint_path
 
 _META = "meta"
+#: Bump when what a checkpoint holds changes: older checkpoints are refused, not misread.
+CHECKPOINT_FORMAT = 2
 
 
-def save_checkpoint(run_dir: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> Path:
-    """Replace the checkpoint of ``run_dir`` by ``arrays`` and ``meta`` (JSON-serialisable)."""
+class CheckpointError(Exception):
+    """A checkpoint that this run cannot resume from (other model, older format, damaged)."""
+
+
+def save_checkpoint(
+    run_dir: str | Path, model: str, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]
+) -> Path:
+    """Replace the checkpoint of ``run_dir`` by ``arrays`` and ``meta`` (JSON-serialisable)
+    of a run of ``model`` (``"3d"``, ``"slice"``)."""
     if _META in arrays:
         raise ValueError(f"checkpoint array name {_META!r} is reserved for the metadata")
     folder = Path(run_dir) / CHECKPOINT_DIR
     folder.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(dict(meta), default=float)
+    text = json.dumps({"format": CHECKPOINT_FORMAT, "model": model, **meta}, default=float)
     tmp = folder / ("tmp." + CHECKPOINT_FILE)
     payload: dict[str, Any] = {**arrays, _META: np.array(text)}
     np.savez(tmp, **payload)
@@ -37,15 +46,29 @@ def save_checkpoint(run_dir: str | Path, arrays: Mapping[str, np.ndarray], meta:
     return folder / CHECKPOINT_FILE
 
 
-def load_checkpoint(run_dir: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The arrays and metadata of the checkpoint of ``run_dir``.
+def load_checkpoint(run_dir: str | Path, model: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The arrays and metadata of the checkpoint of ``run_dir``, written by a ``model`` run.
 
     Raises
     ------
     FileNotFoundError
         ``run_dir`` has no checkpoint.
+    CheckpointError
+        The checkpoint is of another model or format, or cannot be read.
     """
-    with np.load(checkpoint_path(run_dir)) as data:
-        arrays = {k: data[k] for k in data.files if k != _META}
-        meta = json.loads(str(data[_META]))
+    path = checkpoint_path(run_dir)
+    try:
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files if k != _META}
+            meta = json.loads(str(data[_META]))
+    except FileNotFoundError:
+        raise
+    except (OSError, KeyError, ValueError) as exc:
+        raise CheckpointError(f"{path} cannot be read ({exc}); run again without --resume") from exc
+    found = (meta.get("format"), meta.get("model"))
+    if found != (CHECKPOINT_FORMAT, model):
+        raise CheckpointError(
+            f"{path} is a checkpoint of format {found[0]} of a {found[1]!r} run; this "
+            f"{model!r} run resumes from format {CHECKPOINT_FORMAT}: run again without --resume"
+        )
     return arrays, meta

@@ -321,6 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )
+    from orchestrator.outputs.checkpoint import CheckpointError
     from orchestrator.workflows.sweep import SweepError, SweepFileError
 
     try:
@@ -333,6 +334,8 @@ def main(argv: list[str] | None = None) -> int:
         message = f"sweep: {exc}"
     except CommandError as exc:
         message = str(exc)
+    except CheckpointError as exc:
+        message = f"cannot resume: {exc}"
     print(f"macfsi: {message}", file=sys.stderr)
     return 2
 
