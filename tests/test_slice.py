@@ -7,6 +7,7 @@ solution p(z) = mu q (L^2 - z^2) / (2 k) for the flow; energy and mass balances 
 """
 
 import json
+import logging
 import math
 
 import numpy as np
@@ -291,3 +292,22 @@ def test_slice_outside_its_range_runs_but_says_so(tmp_path):
     summary = run_slice(s, tmp_path, progress=False).summary
     assert summary["status"] == "finished"
     assert any("Reynolds number" in w and ">= 1" in w for w in summary["warnings"])
+
+
+def test_a_flow_step_that_overshoots_near_closure_is_split_and_ends_closed(tmp_path, caplog):
+    """Coarse sections, A/H = -0.015, omega*mu = 450 pi Pa: near omega t = 1.7 rad the exit
+    conductance collapses within one step and the lubrication Newton of the full step
+    does not converge (measured: last correction 2.9e9 Pa). The step is split into
+    substeps, and the run ends as closed, at the exit, within step 10, with every
+    finished state kept (it used to end as 'failed' with the Newton message)."""
+    s = scene("loading.amplitude_ratio=-0.015", "fluid.mu=22.5", "numerics.cycles=0.5")
+    with caplog.at_level(logging.INFO, logger="orchestrator.models.slice"):
+        with pytest.raises(
+            RunFailed, match=r"95 % closure at z = 10 mm, omega t = 1\.6\d+ rad \(in step 10\)"
+        ):
+            run_slice(s, tmp_path, progress=False)
+    assert "splitting the step" in caplog.text
+    out = json.loads((tmp_path / "summary.json").read_text())
+    assert out["status"] == "closed" and out["closed_at"]["stage"] == "within step"
+    assert out["closed_at"]["z"] == pytest.approx(s.geometry.tube_half_length)
+    assert read_history(tmp_path / HISTORY_FILE)["step"].tolist() == list(range(10))
