@@ -13,7 +13,7 @@ one (more, in generalized plane strain, where the exit sections shorten). Passin
 necessary, not sufficient: a scene just below the limit can still close in the run.
 
 The section depends on the geometry, the tube, the matrix and the mesh level only
-(:func:`section_key`), so :class:`FeasibilityCheck` ramps each distinct key once, to the
+(:func:`orchestrator.models.slice.section_key`), so :class:`FeasibilityCheck` ramps each distinct key once, to the
 largest |A/H| asked of it, and answers every smaller amplitude from that ramp.
 
 Cost (default geometry, 2 cores shared): about 0.1-0.3 s a section solve; the default
@@ -22,7 +22,6 @@ scene (A/H = -0.0125, coarse) takes 5 increments, a scene past the limit about 1
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections.abc import Iterable
@@ -30,10 +29,10 @@ from dataclasses import dataclass
 
 from orchestrator.coupling.participants import SolidFailed
 from orchestrator.models.driver import CLOSURE_LIMIT
-from orchestrator.models.slice import CrossSectionModel
+from orchestrator.models.slice import CrossSectionModel, section_key
 from orchestrator.problem.fields import SceneError
 from orchestrator.problem.mesh import build_section_meshes
-from orchestrator.problem.scene import Scene, scene_to_dict
+from orchestrator.problem.scene import Scene
 
 log = logging.getLogger(__name__)
 
@@ -130,14 +129,6 @@ class DryRamp:
             self.limit_ratio,
             self.kind,
         )
-
-
-def section_key(scene: Scene) -> str:
-    """What the dry cross-section depends on: geometry, tube, matrix and mesh level (JSON)."""
-    d = scene_to_dict(scene)
-    return json.dumps(
-        {k: d[k] for k in ("geometry", "tube", "matrix")} | {"mesh": scene.numerics.mesh}, sort_keys=True
-    )
 
 
 def dry_ramp(scene: Scene, target_ratio: float) -> DryRamp:

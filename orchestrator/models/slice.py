@@ -115,6 +115,14 @@ MAX_SUBSTEP_LEVELS = 4
 
 
 # --------------------------------------------------------------------------- sections
+def section_key(scene: Scene) -> str:
+    """What a cross-section depends on: geometry, tube, matrix and mesh level (JSON)."""
+    d = scene_to_dict(scene)
+    return json.dumps(
+        {k: d[k] for k in ("geometry", "tube", "matrix")} | {"mesh": scene.numerics.mesh}, sort_keys=True
+    )
+
+
 @dataclass(frozen=True)
 class SectionState:
     """One converged section: its solid state and what the flow needs (per unit length)."""
@@ -576,10 +584,8 @@ class SliceRun:
         self.section = CrossSectionModel(scene, self.meshes)
         self.stations = Stations(self.meshes.z)
         # what the section table depends on (its pressure range grows as a run needs)
-        d = scene_to_dict(scene)
         self.key = json.dumps(
-            {k: d[k] for k in ("geometry", "tube", "matrix")}
-            | {"mesh": scene.numerics.mesh, "amplitude": scene.amplitude, "version": TABLE_VERSION},
+            {"section": section_key(scene), "amplitude": scene.amplitude, "version": TABLE_VERSION},
             sort_keys=True,
         )
         resuming = prepare_run_dir(scene, self.out, resume)
