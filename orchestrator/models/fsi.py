@@ -102,7 +102,9 @@ class CoupledRun:
     fluid, solid : the participants (:mod:`orchestrator.coupling.participants`)
     accelerator : optional; default: the one the scene's ``coupling.method`` names
     resume : continue from the checkpoint in ``out`` if there is one
-    vtu : write the solid's VTU series every ``numerics.vtu_interval`` steps
+
+    The solid's VTU series is written every ``numerics.vtu_interval`` steps (0: never)
+    when the solid participant has a ``mesh``.
     """
 
     model = "3d"
@@ -115,7 +117,6 @@ class CoupledRun:
         solid: SolidParticipant,
         accelerator: Accelerator | None = None,
         resume: bool = False,
-        vtu: bool = True,
     ):
         self.scene, self.out = scene, Path(out)
         self.fluid, self.solid = fluid, solid
@@ -128,7 +129,7 @@ class CoupledRun:
         mesh = getattr(solid, "mesh", None)
         self.series = (
             VtuSeries(self.out, SOLID_SERIES, mesh.points, mesh.hexes, {"region": mesh.region})
-            if vtu and mesh is not None and scene.numerics.vtu_interval
+            if mesh is not None and scene.numerics.vtu_interval
             else None
         )
         if resuming:
