@@ -203,7 +203,6 @@ def run_steps(model: Stepper, progress: bool = True) -> RunResult:
         unit="step",
         disable=not progress,
     )
-    failure: RunFailed | None = None
     try:
         while model.step < scene.n_steps:
             start = time.perf_counter()
@@ -218,15 +217,10 @@ def run_steps(model: Stepper, progress: bool = True) -> RunResult:
                 res=f"{row['coupling_residual']:.1e}",
             )
     except CavityClosed as exc:
-        status, reason, closed_at, failure = "closed", str(exc), exc.details, exc
+        status, reason, closed_at = "closed", str(exc), exc.details
     except CouplingDivergence as exc:
-        status, reason = (
-            "diverged",
-            (
-                f"coupling failed in step {model.step + 1} "
-                f"(t = {(model.step + 1) * scene.time_step:.6g} s): {exc}"
-            ),
-        )
+        t = (model.step + 1) * scene.time_step
+        status, reason = "diverged", f"coupling failed in step {model.step + 1} (t = {t:.6g} s): {exc}"
     except FluidFailed as exc:
         log.debug("fluid failure", exc_info=True)
         status, reason = "fluid_failed", f"fluid solver failed in step {model.step + 1}: {exc}"
@@ -240,8 +234,8 @@ def run_steps(model: Stepper, progress: bool = True) -> RunResult:
         where = [f"logs: {model.logs}"] if model.logs is not None else []
         where += [f"finished steps: {model.history.path}", f"summary: {model.out / SUMMARY_FILE}"]
         message = f"{reason}\n{'; '.join(where)}"
-        if failure is not None:
-            raise CavityClosed(message, closed_at or {}) from failure
+        if closed_at is not None:
+            raise CavityClosed(message, closed_at)
         raise RunFailed(message, status)
     return RunResult(model.out, summary, model.history.path, model.timers)
 
