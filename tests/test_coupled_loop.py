@@ -247,3 +247,32 @@ def test_a_checkpoint_of_another_model_or_format_is_refused_not_misread(straight
     save_checkpoint(tmp_path / "run", "slice", arrays, meta)
     with pytest.raises(CheckpointError, match=r"state\.npz is a checkpoint of format 2 of a 'slice' run"):
         squeeze_film_run(s, tmp_path / "run", resume=True)
+
+
+def test_the_squeeze_film_fluid_is_lubrication_theory_on_the_wall():
+    """The fake fluid against closed forms (slot cavity, half gap a, half height h): its
+    quarter cavity volume is a h L at rest and (1 - c) a h L after u = (-c x, 0, 0), to
+    round-off (the wall quads stay rectangles); its wall forces integrate
+    p(z) = R' q (L^2 - z^2) / 2 to F_x = R' q L^3 h / 3 and F_y = R' q L^3 a (1 - c) / 3
+    (the midpoint rule in z: measured 1.4e-3 on draft, 2.4e-4 on coarse; observed order 2)."""
+    from foam_case.analytic import duct_resistance
+    from orchestrator.models.squeeze_film import SqueezeFilmFluid
+
+    errors = {}
+    for level in ("draft", "coarse"):
+        s = scene(f"numerics.mesh={level}")
+        m = build_meshes(s.geometry, level)
+        fluid, sec, L = SqueezeFilmFluid(s, m), m.section, s.geometry.tube_half_length
+        a, h = sec.half_gap, sec.cavity_half_height
+        assert fluid.volume == pytest.approx(a * h * L, rel=1e-12)
+        c, dt = 1e-3, 1e-3
+        u = np.zeros((len(m.solid_interface_nodes), 3))
+        u[:, 0] = -c * m.solid.points[m.solid_interface_nodes, 0]
+        forces = fluid.step(0.0, dt, u).forces.sum(axis=0)
+        assert fluid.cavity_volume(u) == pytest.approx((1 - c) * a * h * L, rel=1e-12)
+        rq = duct_resistance(a, h, s.fluid.mu) * c * a * h / dt
+        errors[level] = (forces[0] / (rq * L**3 * h / 3) - 1, forces[1] / (rq * L**3 * a * (1 - c) / 3) - 1)
+    assert 0 < errors["draft"][0] < 2e-3 and 0 < errors["coarse"][0] < 4e-4
+    assert 0 < errors["draft"][1] < 2e-3 and 0 < errors["coarse"][1] < 4e-4
+    order = np.log(errors["draft"][0] / errors["coarse"][0]) / np.log(28 / 12)
+    assert 1.7 < order < 2.3
