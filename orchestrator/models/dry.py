@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from orchestrator.models.driver import RUN_COLUMNS
 from orchestrator.models.solid_cell import SolidCell
 from orchestrator.outputs.history import History
 from orchestrator.outputs.layout import HISTORY_FILE, SCENE_FILE, SOLID_SERIES
@@ -19,21 +20,12 @@ from orchestrator.problem.scene import Scene, write_scene
 
 log = logging.getLogger(__name__)
 
-DRY_COLUMNS = (
-    "step",
-    "t",
-    "omega_t",
-    "top_displacement",
-    "strain",
-    "stress_avg",
-    "cavity_volume",
-    "closure_mid",
-    "closure_exit",
-    "strain_energy",
-    "j_min_matrix",
-    "j_max_matrix",
-    "newton_iterations",
-    "wall_time_s",
+#: The run's columns less those of the fluid and of the coupling.
+DRY_COLUMNS = tuple(
+    c
+    for c in RUN_COLUMNS
+    if c
+    not in ("p_center", "v_exit", "exit_flow_rate", "fluid_work", "coupling_iterations", "coupling_residual")
 )
 
 
