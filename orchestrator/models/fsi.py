@@ -91,6 +91,11 @@ log = logging.getLogger(__name__)
 PREDICTOR_HISTORY = 3
 
 
+def _prefixed(arrays: dict[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
+    """The checkpoint arrays stored under ``prefix``, with it stripped."""
+    return {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
+
+
 class CoupledRun:
     """One coupled run of a fluid and a solid participant in directory ``out`` (created, or
     resumed from its checkpoint).
@@ -162,10 +167,10 @@ class CoupledRun:
         self.step = int(meta["step"])
         self.fluid_work = float(meta["fluid_work"])
         self.closure_max = dict(meta["closure_max"])
-        self.solid.restore({k[len("solid_") :]: v for k, v in arrays.items() if k.startswith("solid_")})
+        self.solid.restore(_prefixed(arrays, "solid_"))
         self.fluid.restore(meta["fluid"], self.step)
         self.previous = list(arrays["previous"])
-        self.accelerator.load_state({k[3:]: v for k, v in arrays.items() if k.startswith("qn_")})
+        self.accelerator.load_state(_prefixed(arrays, "qn_"))
         # Rows after the checkpoint (a kill between row and checkpoint) are redone.
         self.history.truncate(self.step + 1)
         if self.series is not None:

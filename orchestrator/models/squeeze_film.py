@@ -37,6 +37,13 @@ from orchestrator.problem.scene import Scene
 FailureHook = Callable[[int, int, np.ndarray], "str | None"]
 
 
+def _volume(centre: np.ndarray, area: np.ndarray) -> float:
+    """Cavity volume (m^3) from the wall quads: ``int x n_x dA`` over the cavity's boundary
+    (n out of the cavity, so minus the solid's); the symmetry and end planes add nothing
+    (x = 0 or n_x = 0 there)."""
+    return float(-np.sum(centre[:, 0] * area[:, 0]))
+
+
 class SqueezeFilmFluid:
     """Lumped squeeze-film fluid on the cell's wall (see the module docstring).
 
@@ -75,10 +82,8 @@ class SqueezeFilmFluid:
         return x.mean(axis=1), area
 
     def cavity_volume(self, wall_displacement: np.ndarray) -> float:
-        """Cavity volume of the modelled quarter (m^3): ``int x n_x dA`` over its boundary;
-        the symmetry planes and the end planes add nothing (x = 0 or n_x = 0 there)."""
-        centre, area = self._geometry(wall_displacement)
-        return float(-np.sum(centre[:, 0] * area[:, 0]))
+        """Cavity volume of the modelled quarter (m^3)."""
+        return _volume(*self._geometry(wall_displacement))
 
     def step(self, t_n: float, dt: float, wall_displacement: np.ndarray) -> FluidLoads:
         if self.fail is not None:
@@ -88,7 +93,7 @@ class SqueezeFilmFluid:
                 raise FluidFailed(f"squeeze film (injected): {why}")
         self.iteration += 1
         centre, area = self._geometry(wall_displacement)
-        volume = float(-np.sum(centre[:, 0] * area[:, 0]))
+        volume = _volume(centre, area)
         if not np.isfinite(volume) or volume <= 0:
             raise FluidFailed(f"squeeze film: cavity volume {volume:.3g} m^3 at t = {t_n + dt:.6g} s")
         L, outflow = self.length, -(volume - self.volume) / dt
