@@ -1,10 +1,13 @@
 """macfsi solid: total-Lagrangian finite-strain hexahedral solver for the tube/matrix cell.
 
 Works on a given mesh passed as plain arrays (SI units: m, Pa, kg/m^3, s); does
-not import ``foam_case`` or ``orchestrator``. Trilinear hexes with 2x2x2 Gauss
-points (the one trilinear kernel of the project: ``hex_jacobians``, ``hex_gradients``,
-``hex_volumes``); Saint Venant-Kirchhoff (plain Q1) and Neo-Hookean (Q1/P0 mean
-dilatation, locking-free); Newton with line search and load-increment cutting;
+not import ``foam_case`` or ``orchestrator``. Elements, bases and quadrature come from
+scikit-fem: trilinear ``hex1``, serendipity ``hexs2`` or triquadratic ``hex2`` hexes
+(:data:`ELEMENTS`), evaluated by one vectorised kernel on the basis arrays; Saint
+Venant-Kirchhoff (plain displacement) and Neo-Hookean (locking-free: the element
+pressure condensed, P0 for hex1, P1 for the quadratic families); the cells' trilinear
+geometry (``hex_jacobians``, ``hex_gradients``, ``hex_volumes``) for mesh checks; Newton
+with line search and load-increment cutting;
 quasi-static or implicit dynamics (Newmark / generalized-alpha); MKL PARDISO
 with a scipy fallback.
 
@@ -28,7 +31,9 @@ from . import outputs as _outputs
 from .linalg import LinearSolver, pardiso_available
 from .loads import DeadTraction, FacetSet, FollowerPressure, Loads
 from .materials import Material, NeoHookean, SaintVenantKirchhoff
-from .model import SolidModel, hex_gradients, hex_jacobians, hex_volumes, node_dofs
+from .discretisation import ELEMENTS
+from .geometry import hex_gradients, hex_jacobians, hex_volumes
+from .model import SolidModel, node_dofs
 from .outputs import *  # noqa: F403 - the output functions, listed in outputs.__all__
 from .solvers import DynamicOptions, DynamicSolver, NewtonOptions, SolveInfo, StaticSolver
 from .state import SolidState
@@ -38,6 +43,7 @@ __all__ = [
     "SaintVenantKirchhoff",
     "NeoHookean",
     "SolidModel",
+    "ELEMENTS",
     "node_dofs",
     "hex_jacobians",
     "hex_gradients",

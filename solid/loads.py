@@ -1,8 +1,9 @@
 """Boundary facet sets and loads: nodal forces, dead tractions, follower pressure.
 
-Facets are bilinear quadrilaterals (faces of the hexes) integrated with 2x2
-Gauss points. A :class:`FacetSet` stores each facet's nodes in the order of the
-owning hex's face, so that ``x_xi x x_eta`` is the outward normal of the solid.
+Facets are faces of the model's hexes with the element family's face nodes (4, 8 or 9:
+:class:`~solid.discretisation.FaceRule`) and its face quadrature. A :class:`FacetSet`
+stores each facet's nodes in the order of the owning hex's face, so that
+``x_s x x_t`` is the outward normal of the solid.
 """
 
 from __future__ import annotations
@@ -12,21 +13,24 @@ from typing import Literal
 
 import numpy as np
 
-from .model import HEX_FACES, SolidModel
+from .discretisation import HEX_FACES, FaceRule, face_rule
+from .model import SolidModel
 
-__all__ = ["FacetSet", "DeadTraction", "FollowerPressure", "Loads", "facet_nodal_values"]
+__all__ = ["FacetSet", "DeadTraction", "FollowerPressure", "Loads", "facet_nodal_values", "match_faces"]
 
-_G = 1.0 / np.sqrt(3.0)
-_QUAD_XI = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
-_GP2 = np.array([[a, b] for b in (-_G, _G) for a in (-_G, _G)])
-QN = np.prod(1 + _GP2[:, None, :] * _QUAD_XI[None], axis=2) / 4  # (4g, 4a)
-QdN = np.stack(
-    [
-        _QUAD_XI[None, :, 0] * (1 + _GP2[:, None, 1] * _QUAD_XI[None, :, 1]) / 4,
-        _QUAD_XI[None, :, 1] * (1 + _GP2[:, None, 0] * _QUAD_XI[None, :, 0]) / 4,
-    ],
-    axis=2,
-)  # (4g, 4a, 2)
+
+def match_faces(model: SolidModel, quads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Owning element and local face (0..5) of each boundary quad (K, 4) of mesh vertex ids."""
+    quads = np.asarray(quads, dtype=np.int64)
+    if quads.ndim != 2 or quads.shape[1] != 4:
+        raise ValueError(f"facets must be (K, 4) node ids, got {quads.shape}")
+    faces = model.hexes[:, HEX_FACES].reshape(-1, 4)  # (6M, 4) outward-ordered
+    lookup = {tuple(k): i for i, k in enumerate(np.sort(faces, axis=1).tolist())}
+    try:
+        idx = np.array([lookup[tuple(k)] for k in np.sort(quads, axis=1).tolist()], dtype=np.int64)
+    except KeyError as exc:
+        raise ValueError(f"facet with nodes {exc.args[0]} is not a face of any hex") from None
+    return idx // 6, idx % 6
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -40,36 +44,29 @@ def _skew(a: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class FacetSet:
-    """Boundary quads of a model, oriented outward from the solid.
+    """Boundary faces of a model, oriented outward from the solid.
 
-    Build with :meth:`from_quads`. ``nodes`` (K, 4) node ids in the owning
-    hex's face order, ``element`` (K,) owning hex, ``dofs`` (K, 12).
+    Build with :meth:`from_quads`. ``nodes`` (K, nf) node ids in the owning hex's face
+    order (:class:`~solid.discretisation.FaceRule`), ``element`` (K,) owning hex,
+    ``dofs`` (K, 3 nf), ``rule`` the face shape functions and quadrature.
     """
 
     nodes: np.ndarray
     element: np.ndarray
     dofs: np.ndarray
-    area_matrix: np.ndarray  #: (K, 4, 4) reference ``int N_a N_b dA``, m^2
+    area_matrix: np.ndarray  #: (K, nf, nf) reference ``int N_a N_b dA``, m^2
+    rule: FaceRule
 
     @classmethod
     def from_quads(cls, model: SolidModel, quads: np.ndarray) -> FacetSet:
-        """Match (K, 4) node-id quads (any order/orientation) to faces of the model's hexes."""
-        quads = np.asarray(quads, dtype=np.int64)
-        if quads.ndim != 2 or quads.shape[1] != 4:
-            raise ValueError(f"facets must be (K, 4) node ids, got {quads.shape}")
-        faces = model.hexes[:, HEX_FACES].reshape(-1, 4)  # (6M, 4) outward-ordered
-        lookup = {tuple(k): i for i, k in enumerate(np.sort(faces, axis=1).tolist())}
-        try:
-            idx = np.array([lookup[tuple(k)] for k in np.sort(quads, axis=1).tolist()], dtype=np.int64)
-        except KeyError as exc:
-            raise ValueError(f"facet with nodes {exc.args[0]} is not a face of any hex") from None
-        nodes = faces[idx]
-        X = model.points[nodes]
-        a = _area_vectors(X)  # (K, g, 3)
-        dA = np.linalg.norm(a, axis=2)
-        area_matrix = np.einsum("kg,ga,gb->kab", dA, QN, QN)
-        dofs = (3 * nodes[:, :, None] + np.arange(3)).reshape(-1, 12)
-        return cls(nodes, idx // 6, dofs, area_matrix)
+        """Match (K, 4) vertex-id quads (any order/orientation) to faces of the model's hexes."""
+        element, face = match_faces(model, quads)
+        nodes = model.disc.face_nodes(element, face)
+        rule = face_rule(nodes.shape[1])
+        dA = np.linalg.norm(_area_vectors(rule, model.points[nodes]), axis=2)
+        area_matrix = np.einsum("kg,ga,gb->kab", dA, rule.N, rule.N)
+        dofs = (3 * nodes[:, :, None] + np.arange(3)).reshape(len(nodes), -1)
+        return cls(nodes, element, dofs, area_matrix, rule)
 
     @property
     def n_facets(self) -> int:
@@ -80,29 +77,33 @@ class FacetSet:
         return np.unique(self.nodes)
 
     def area_vectors(self, points: np.ndarray) -> np.ndarray:
-        """``x_xi x x_eta`` at the Gauss points for coordinates ``points`` (N, 3): (K, 4, 3), m^2."""
-        return _area_vectors(points[self.nodes])
+        """``(x_s x x_t) w`` at the quadrature points for node coordinates ``points``: (K, g, 3), m^2."""
+        return _area_vectors(self.rule, points[self.nodes])
 
     def areas(self, points: np.ndarray) -> np.ndarray:
         """Facet areas (K,), m^2."""
         return np.linalg.norm(self.area_vectors(points), axis=2).sum(axis=1)
 
 
-def _area_vectors(X: np.ndarray) -> np.ndarray:
-    t = np.einsum("gad,kai->kgdi", QdN, X)  # (K, g, 2, 3) tangents
-    return np.cross(t[:, :, 0], t[:, :, 1])
+def _tangents(rule: FaceRule, X: np.ndarray) -> np.ndarray:
+    return np.einsum("gad,kai->kgdi", rule.dN, X)  # (K, g, 2, 3)
+
+
+def _area_vectors(rule: FaceRule, X: np.ndarray) -> np.ndarray:
+    t = _tangents(rule, X)
+    return np.cross(t[:, :, 0], t[:, :, 1]) * rule.w[None, :, None]
 
 
 def facet_nodal_values(facets: FacetSet, values: np.ndarray, per: str, width: int) -> np.ndarray:
-    """Values at the facets' nodes, (K, 4, width): ``per='facet'`` (K, width) constant per facet,
-    ``per='node'`` (N, width) global nodal field."""
+    """Values at the facets' nodes, (K, nf, width): ``per='facet'`` (K, width) constant per facet,
+    ``per='node'`` (n_nodes, width) global nodal field."""
     v = np.asarray(values, dtype=np.float64)
     if width == 1 and v.ndim == 1:
         v = v[:, None]
     if per == "facet":
         if v.shape != (facets.n_facets, width):
             raise ValueError(f"per-facet values must be ({facets.n_facets}, {width}), got {v.shape}")
-        return np.broadcast_to(v[:, None, :], (facets.n_facets, 4, width))
+        return np.broadcast_to(v[:, None, :], (facets.n_facets, facets.nodes.shape[1], width))
     if per == "node":
         if v.ndim != 2 or v.shape[1] != width or v.shape[0] <= facets.nodes.max():
             raise ValueError(f"per-node values must be (N, {width}) over all model nodes, got {v.shape}")
@@ -114,8 +115,8 @@ def facet_nodal_values(facets: FacetSet, values: np.ndarray, per: str, width: in
 class DeadTraction:
     """Traction fixed in the reference configuration (force per reference area, Pa).
 
-    ``values``: (K, 3) per facet (``per='facet'``) or (N, 3) per node
-    (``per='node'``, bilinear interpolation); lumped consistently on the
+    ``values``: (K, 3) per facet (``per='facet'``) or (n_nodes, 3) per node
+    (``per='node'``, the face's shape functions); lumped consistently on the
     reference facets.
     """
 
@@ -128,7 +129,7 @@ class DeadTraction:
         object.__setattr__(self, "_nodal", facet_nodal_values(self.facets, self.values, self.per, 3))
 
     def force(self) -> np.ndarray:
-        """Consistent facet nodal forces (K, 4, 3), N."""
+        """Consistent facet nodal forces (K, nf, 3), N."""
         return np.einsum("kab,kbi->kai", self.facets.area_matrix, self._nodal)
 
 
@@ -136,7 +137,7 @@ class DeadTraction:
 class FollowerPressure:
     """Pressure ``p`` (Pa) acting on the current facets: traction ``-p n`` (n outward from the solid).
 
-    ``values``: (K,) per facet or (N,) per node (bilinear interpolation).
+    ``values``: (K,) per facet or (n_nodes,) per node (interpolated with the face's shape functions).
     """
 
     facets: FacetSet
@@ -148,25 +149,26 @@ class FollowerPressure:
         object.__setattr__(self, "_nodal", facet_nodal_values(self.facets, self.values, self.per, 1)[..., 0])
 
     def force_and_stiffness(self, x: np.ndarray, tangent: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        """Facet nodal forces (K, 4, 3), N, and load stiffness ``-d f / d x`` (K, 12, 12), N/m.
+        """Facet nodal forces (K, nf, 3), N, and load stiffness ``-d f / d x`` (K, 3 nf, 3 nf), N/m.
 
-        ``x`` (N, 3) current coordinates. The load stiffness is the one to add to
+        ``x`` (n_nodes, 3) current coordinates. The load stiffness is the one to add to
         the tangent ``K = d(f_int - f_ext)/du``.
         """
-        xe = x[self.facets.nodes]  # (K, 4, 3)
-        t = np.einsum("gad,kai->kgdi", QdN, xe)
+        rule = self.facets.rule
+        t = _tangents(rule, x[self.facets.nodes])
         n = np.cross(t[:, :, 0], t[:, :, 1])  # (K, g, 3)
-        pg = self._nodal @ QN.T  # (K, g)
-        f = -np.einsum("kg,ga,kgi->kai", pg, QN, n)
+        pg = (self._nodal @ rule.N.T) * rule.w[None, :]  # (K, g): pressure times weight
+        f = -np.einsum("kg,ga,kgi->kai", pg, rule.N, n)
         if not tangent:
             return f, None
-        # d n / d x_b = dN_b/dxi (-skew(x_eta)) + dN_b/deta skew(x_xi)
-        Wxi, Weta = _skew(t[:, :, 0]), _skew(t[:, :, 1])
-        dn = np.einsum("gb,kgij->kgibj", QdN[:, :, 0], -Weta) + np.einsum(
-            "gb,kgij->kgibj", QdN[:, :, 1], Wxi
-        )  # (K, g, 3i, 4b, 3j)
-        K = np.einsum("kg,ga,kgibj->kaibj", pg, QN, dn)
-        return f, K.reshape(-1, 12, 12)
+        # d n / d x_b = dN_b/ds (-skew(x_t)) + dN_b/dt skew(x_s)
+        Ws, Wt = _skew(t[:, :, 0]), _skew(t[:, :, 1])
+        dn = np.einsum("gb,kgij->kgibj", rule.dN[:, :, 0], -Wt) + np.einsum(
+            "gb,kgij->kgibj", rule.dN[:, :, 1], Ws
+        )  # (K, g, 3i, nf b, 3j)
+        K = np.einsum("kg,ga,kgibj->kaibj", pg, rule.N, dn)
+        nf = rule.n_nodes
+        return f, K.reshape(-1, 3 * nf, 3 * nf)
 
 
 @dataclass(frozen=True, eq=False)

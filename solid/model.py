@@ -1,16 +1,18 @@
 """Finite-element model on a given hexahedral mesh and its vectorised kernel.
 
-The mesh comes as plain arrays: ``points`` (N, 3) in m, ``hexes`` (M, 8) in
-VTK hexahedron order, ``element_region`` (M,) indexing ``materials``.
-Trilinear (Q1) hexahedra with 2x2x2 Gauss points. Regions whose material has a
-volumetric part (Neo-Hookean) use the Q1/P0 mean-dilatation formulation by
-default: the volumetric energy is ``V_e U(theta_e)`` with the element mean
-dilatation ``theta_e = v_e / V_e``; the pressure is condensed per element so
-the global system stays displacement-only and symmetric.
+The mesh comes as plain arrays: ``points`` (N, 3) in m, ``hexes`` (M, 8) in VTK
+hexahedron order, ``element_region`` (M,) indexing ``materials``. scikit-fem builds the
+element family's basis (:mod:`solid.discretisation`): trilinear ``"hex1"``, serendipity
+``"hexs2"`` or triquadratic ``"hex2"``. One kernel evaluates the internal forces and the
+element tangents of all elements and quadrature points from its arrays with numpy
+batched products (scikit-fem's generic form assembly is ~20x slower for these elements).
 
-One kernel evaluates internal forces and element tangents for all elements and
-Gauss points with numpy batched products; the shape-function gradients, the
-quadrature weights and the element dof map are precomputed once.
+Regions whose material has a volumetric part (Neo-Hookean) use a mixed formulation by
+default, with the pressure discontinuous and condensed per element so that the global
+system stays displacement-only and symmetric: the volumetric energy is
+``int U(Pi J) dV`` with ``Pi`` the L2 projection onto the element's pressure space,
+constants (P0: Q1/P0 mean dilatation, ``Pi J = v_e / V_e``) for ``hex1``, linears (P1:
+Q2/P1 and S2/P1) for the quadratic families. Other regions are plain displacement.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .discretisation import Discretisation
+from .geometry import hex_jacobians
 from .materials import (
     VOIGT_I,
     VOIGT_J,
@@ -32,78 +36,15 @@ from .materials import (
     inv3,
 )
 
-__all__ = [
-    "SolidModel",
-    "KernelResult",
-    "HEX_FACES",
-    "GAUSS_HEX",
-    "hex_shape",
-    "hex_jacobians",
-    "hex_gradients",
-    "hex_volumes",
-    "node_dofs",
-]
+__all__ = ["SolidModel", "KernelResult", "PRESSURE_MODES", "node_dofs"]
 
 log = logging.getLogger(__name__)
 
-#: Reference coordinates of the VTK hexahedron's nodes.
-HEX_NODES = np.array(
-    [[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1], [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]],
-    dtype=float,
-)
-#: The six faces of a VTK hexahedron, each ordered so that the right-hand normal points outward.
-HEX_FACES = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
-_G = 1.0 / np.sqrt(3.0)
-#: The 2x2x2 Gauss points on [-1, 1]^3 (all weights 1), first coordinate fastest.
-GAUSS_HEX = np.array([[a, b, c] for c in (-_G, _G) for b in (-_G, _G) for a in (-_G, _G)])
-
-
-def hex_shape(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Trilinear shape functions (g, 8) and their gradients (g, 8, 3) at points ``xi`` (g, 3)."""
-    f = 1 + xi[:, None, :] * HEX_NODES[None]  # (g, 8, 3)
-    N = f.prod(axis=2) / 8
-    dN = np.empty(f.shape)
-    for k in range(3):
-        others = [m for m in range(3) if m != k]
-        dN[..., k] = HEX_NODES[None, :, k] * f[..., others[0]] * f[..., others[1]] / 8
-    return N, dN
-
-
-_DN_GAUSS = hex_shape(GAUSS_HEX)[1]  # (8 Gauss points, 8 nodes, 3): fixed, computed once
-
-
-def hex_jacobians(points: np.ndarray, hexes: np.ndarray) -> np.ndarray:
-    """Jacobians ``J[e, g, i, k] = d x_i / d xi_k`` of trilinear hexahedra at :data:`GAUSS_HEX`.
-
-    Parameters
-    ----------
-    points : (N, 3) float
-        Node coordinates, m.
-    hexes : (M, 8) int
-        Node ids per element, VTK hexahedron order.
-
-    Returns
-    -------
-    (M, 8, 3, 3) float
-        m per unit reference coordinate (the reference cube is [-1, 1]^3).
-    """
-    return np.einsum("gak,eai->egik", _DN_GAUSS, np.asarray(points)[hexes])
-
-
-def hex_gradients(jacobians: np.ndarray) -> np.ndarray:
-    """Shape-function gradients ``d N_a / d x_i`` (M, 8, 8, 3), 1/m, at :data:`GAUSS_HEX`.
-
-    ``jacobians`` are those of :func:`hex_jacobians` (M, 8, 3, 3); they must be invertible.
-    """
-    return np.einsum("gak,egki->egai", _DN_GAUSS, np.linalg.inv(jacobians))
-
-
-def hex_volumes(points: np.ndarray, hexes: np.ndarray) -> np.ndarray:
-    """Volumes (M,) of trilinear hexahedra, m^3: exact, since 2x2x2 Gauss integrates det J exactly.
-
-    Signed: an element with VTK node order reversed has a negative volume.
-    """
-    return np.linalg.det(hex_jacobians(points, hexes)).sum(axis=1)  # Gauss weights are 1
+#: Element family -> modes of its discontinuous element pressure (1: P0, 4: P1).
+PRESSURE_MODES = {"hex1": 1, "hexs2": 4, "hex2": 4}
+_VOIGT_OF = np.empty((3, 3), dtype=np.int64)
+_VOIGT_OF[VOIGT_I, VOIGT_J] = np.arange(6)
+_VOIGT_OF[VOIGT_J, VOIGT_I] = np.arange(6)
 
 
 def node_dofs(nodes: np.ndarray, components: Sequence[int] = (0, 1, 2)) -> np.ndarray:
@@ -114,14 +55,14 @@ def node_dofs(nodes: np.ndarray, components: Sequence[int] = (0, 1, 2)) -> np.nd
 
 @dataclass
 class _Eval:
-    F: np.ndarray
-    J: np.ndarray
-    theta: np.ndarray | None
-    w: np.ndarray
+    F: np.ndarray  #: (m, q, 3, 3)
+    J: np.ndarray  #: (m, q)
+    theta: np.ndarray | None  #: (m, q) projected dilatation of mixed regions
+    w: np.ndarray  #: (m, q)
     W: np.ndarray  #: stored energy per element, J
-    S: np.ndarray
-    D: np.ndarray
-    ddU: np.ndarray | None
+    S: np.ndarray  #: (m, q, 3, 3) second Piola-Kirchhoff stress, Pa
+    D: np.ndarray  #: (m q, 6, 6) dS/dE at fixed element pressure, Pa
+    H: np.ndarray | None  #: (m, k, k) d(pressure modes)/d(dilatation moments)
 
 
 @dataclass
@@ -129,29 +70,41 @@ class KernelResult:
     """Output of one kernel call (all arrays in element order)."""
 
     f_int: np.ndarray  #: (ndof,) internal force, N
-    Ke: np.ndarray | None  #: (M, 24, 24) element tangents, N/m (None if not requested)
-    valid: bool  #: all J > 0 and theta > 0 and finite
-    min_J: float  #: smallest Gauss-point J over the valid batches
+    Ke: np.ndarray | None  #: (M, 3 nb, 3 nb) element tangents, N/m (None if not requested)
+    valid: bool  #: all J > 0 and projected dilatation > 0 and finite
+    min_J: float  #: smallest quadrature-point J over the valid batches
 
 
 class SolidModel:
-    """Mesh, materials and precomputed quadrature data.
+    """Mesh, element family, materials and the precomputed quadrature data.
 
     Parameters
     ----------
     points : (N, 3) float
-        Reference node coordinates, m.
+        Mesh vertices, m.
     hexes : (M, 8) int
-        Node ids per element, VTK hexahedron order, positive volume.
+        Vertex ids per element, VTK hexahedron order, positive volume.
     element_region : (M,) int
         Index into ``materials`` per element.
     materials : sequence of Material
         One material per region.
+    element : {"hex1", "hexs2", "hex2"}
+        Element family of the whole mesh (:data:`solid.discretisation.ELEMENTS`).
     mean_dilatation : bool or sequence of bool, optional
-        Per region: use Q1/P0 mean dilatation (default: True where the material
-        has a volumetric part, i.e. Neo-Hookean; plain Q1 otherwise).
-    chunk : int
-        Elements per kernel batch (memory/speed trade-off).
+        Per region: mixed volumetric formulation with the condensed element pressure
+        (default: True where the material has a volumetric part, i.e. Neo-Hookean).
+    chunk : int, optional
+        Elements per kernel batch (memory/speed trade-off; default by element size).
+
+    Attributes
+    ----------
+    points : (n_nodes, 3) float
+        Reference coordinates of every node, m: the mesh vertices first (node ``i <
+        n_vertices`` is mesh point ``i``), then the higher-order nodes.
+    element_nodes : (M, nb) int
+        Nodes of each element.
+    edofs : (M, 3 nb) int
+        Vector dofs of each element, ``3 * node + component``, node-major.
     """
 
     def __init__(
@@ -160,20 +113,21 @@ class SolidModel:
         hexes: np.ndarray,
         element_region: np.ndarray,
         materials: Sequence[Material],
+        element: str = "hex1",
         mean_dilatation: bool | Sequence[bool] | None = None,
-        chunk: int = 256,
+        chunk: int | None = None,
     ) -> None:
-        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        vertices = np.ascontiguousarray(points, dtype=np.float64)
         self.hexes = np.ascontiguousarray(hexes, dtype=np.int64)
         self.element_region = np.ascontiguousarray(element_region, dtype=np.int64).ravel()
         self.materials = tuple(materials)
-        if self.points.ndim != 2 or self.points.shape[1] != 3:
-            raise ValueError(f"points must be (N, 3), got {self.points.shape}")
+        if vertices.ndim != 2 or vertices.shape[1] != 3:
+            raise ValueError(f"points must be (N, 3), got {vertices.shape}")
         if self.hexes.ndim != 2 or self.hexes.shape[1] != 8:
             raise ValueError(f"hexes must be (M, 8), got {self.hexes.shape}")
         if self.element_region.shape != (self.hexes.shape[0],):
             raise ValueError("element_region must have one entry per hex")
-        if self.hexes.min() < 0 or self.hexes.max() >= len(self.points):
+        if self.hexes.min() < 0 or self.hexes.max() >= len(vertices):
             raise ValueError("hexes reference node ids outside 0..N-1")
         if self.element_region.min() < 0 or self.element_region.max() >= len(self.materials):
             raise ValueError(
@@ -192,34 +146,66 @@ class SolidModel:
             if flag and not m.has_volumetric:
                 raise ValueError(f"region {r}: mean dilatation needs a material with a volumetric part")
         self.mean_dilatation = tuple(md)
-        self.chunk = int(chunk)
-
-        self.n_nodes = len(self.points)
-        self.n_elements = len(self.hexes)
-        self.ndof = 3 * self.n_nodes
-        self.edofs = (3 * self.hexes[:, :, None] + np.arange(3)).reshape(-1, 24)
-
-        self._N = hex_shape(GAUSS_HEX)[0]
-        J0 = hex_jacobians(self.points, self.hexes)
-        det0 = np.linalg.det(J0)
+        det0 = np.linalg.det(hex_jacobians(vertices, self.hexes))
         if not np.all(det0 > 0):
             bad = np.unique(np.nonzero(det0 <= 0)[0])
             raise ValueError(
                 f"{len(bad)} hexes have non-positive Jacobian (first: {bad[:5].tolist()}); "
                 "check the VTK node order (bottom 0-1-2-3 counter-clockwise, 4-7 above)"
             )
-        self.dNdX = hex_gradients(J0)  # (M, 8g, 8a, 3)
-        self.w = det0  # Gauss weights are 1 for the 2-point rule
+
+        self.element = element
+        self.disc = disc = Discretisation(vertices, self.hexes, element)
+        self.points = disc.nodes
+        self.n_vertices = len(vertices)
+        self.n_nodes = disc.n_nodes
+        self.n_elements = len(self.hexes)
+        self.ndof = 3 * self.n_nodes
+        self.element_nodes = disc.element_nodes
+        self.nb = self.element_nodes.shape[1]
+        self.nq = disc.w.shape[1]
+        self.edofs = (3 * self.element_nodes[:, :, None] + np.arange(3)).reshape(self.n_elements, -1)
+        self.dNdX = disc.dN
+        self.w = disc.w
         self.V0 = self.w.sum(axis=1)
+        self.chunk = int(chunk) if chunk else max(16, 2**14 // (self.nq * self.nb))
         self.regions = [np.flatnonzero(self.element_region == r) for r in range(nreg)]
-        self._Ke = None
+        self._phi, self._Minv = self._pressure_space(disc, PRESSURE_MODES[element])
+        self._Ke: np.ndarray | None = None
         log.info(
-            "SolidModel: %d nodes, %d hexes, %d regions, mean dilatation %s",
+            "SolidModel: %s, %d nodes, %d hexes, %d regions, mixed pressure %s",
+            element,
             self.n_nodes,
             self.n_elements,
             nreg,
             self.mean_dilatation,
         )
+
+    @staticmethod
+    def _pressure_space(disc: Discretisation, modes: int) -> tuple[np.ndarray, np.ndarray]:
+        """Element pressure modes at the quadrature points (M, q, k) and their inverse Gram matrices."""
+        w = disc.w
+        if modes == 1:
+            phi = np.ones(w.shape + (1,))
+        else:  # 1, x, y, z about the element centroid, scaled by its size (conditioning)
+            V = w.sum(axis=1)
+            centre = np.einsum("eq,eqi->ei", w, disc.x_q) / V[:, None]
+            rel = (disc.x_q - centre[:, None, :]) / np.cbrt(V)[:, None, None]
+            phi = np.concatenate([np.ones(w.shape + (1,)), rel], axis=2)
+        gram = np.einsum("eq,eqk,eql->ekl", w, phi, phi)
+        return phi, np.linalg.inv(gram)
+
+    # ------------------------------------------------------------------ queries
+    def face_nodes(self, quads: np.ndarray) -> np.ndarray:
+        """Every node (sorted, unique) on the boundary faces whose vertices are ``quads`` (K, 4)."""
+        from .loads import match_faces  # loads imports this module
+
+        elements, faces = match_faces(self, quads)
+        return np.unique(self.disc.face_nodes(elements, faces))
+
+    def vertex_values(self, values: np.ndarray) -> np.ndarray:
+        """The rows of a nodal field (n_nodes, ...) at the mesh vertices (N, ...)."""
+        return np.asarray(values)[: self.n_vertices]
 
     # ------------------------------------------------------------------ kernel
     def _batches(self):
@@ -228,56 +214,63 @@ class SolidModel:
                 yield r, idx[s : s + self.chunk]
 
     def deformation_gradient(self, u: np.ndarray, elems: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """F at the Gauss points of ``elems``: (m, 8, 3, 3)."""
-        ue = u.reshape(-1, 3)[self.hexes[elems]]
-        return np.eye(3) + np.einsum("eai,egaJ->egiJ", ue, self.dNdX[elems])
+        """F at the quadrature points of ``elems``: (m, q, 3, 3)."""
+        ue = u.reshape(-1, 3)[self.element_nodes[elems]]
+        return np.eye(3) + np.einsum("eai,egaJ->egiJ", ue, self.dNdX[elems], optimize=True)
 
-    def _element_state(self, r: int, e: np.ndarray, u: np.ndarray):
-        """F (m, 8, 3, 3), J (m, 8), theta (m,) or None, weights (m, 8) and material of region r's elements."""
+    def _dilatation(self, e: np.ndarray, J: np.ndarray) -> np.ndarray:
+        """Projected dilatation ``Pi J`` at the quadrature points (m, q)."""
+        phi, Minv = self._phi[e], self._Minv[e]
+        # Pi J = 1 + Pi (J - 1): exactly 1 in the reference configuration (no round-off pressure)
+        moments = np.einsum("eq,eqk->ek", self.w[e] * (J - 1.0), phi)
+        return 1.0 + np.einsum("eqk,ekl,el->eq", phi, Minv, moments)
+
+    def _constitutive(self, r: int, e: np.ndarray, u: np.ndarray, need_D: bool = True) -> _Eval | None:
+        """Stress, tangent and energy of region r's elements ``e``; None if some J or Pi J <= 0."""
         F = self.deformation_gradient(u, e)
         J = det3(F)
         w = self.w[e]
-        theta = (w * J).sum(axis=1) / self.V0[e] if self.mean_dilatation[r] else None
-        return F, J, theta, w, self.materials[r]
-
-    def _constitutive(self, r: int, e: np.ndarray, u: np.ndarray, need_D: bool = True) -> _Eval | None:
-        """Stress, tangent and energy of region r's elements ``e``; None if some J or theta <= 0."""
-        F, J, theta, w, mat = self._element_state(r, e, u)
+        mixed = self.mean_dilatation[r]
+        theta = self._dilatation(e, J) if mixed else None
         if not (np.all(J > 0) and np.all(np.isfinite(J)) and (theta is None or np.all(theta > 0))):
             return None
-        m = len(e)
+        m, q = J.shape
+        mat = self.materials[r]
         Ff = F.reshape(-1, 3, 3)
-        ddU = None
+        H = None
         if theta is None:
             W, S, D = full_stress_tangent(mat, Ff)
-            We = (W.reshape(m, 8) * w).sum(axis=1)
+            We = (W.reshape(m, q) * w).sum(axis=1)
         else:
+            phi, Minv = self._phi[e], self._Minv[e]
             W, S, D = mat.pointwise(Ff)
-            U, dU, ddU = mat.volumetric(theta)
-            Ci = inv3(np.einsum("nki,nkj->nij", Ff, Ff))
-            a = (dU[:, None] * J).ravel()
+            U, dU, ddU = (x.reshape(m, q) for x in mat.volumetric(theta.ravel()))
+            modes = np.einsum("ekl,el->ek", Minv, np.einsum("eq,eqk->ek", w * dU, phi))
+            p = np.einsum("eqk,ek->eq", phi, modes)  # element pressure, Pa
+            a = (p * J).ravel()
             if need_D:
                 D = np.array(D)
-                add_pressure_terms(S, D, Ci, a, a)
+                add_pressure_terms(S, D, inv3(np.einsum("nki,nkj->nij", Ff, Ff)), a, a)
+                H = Minv @ np.einsum("eq,eqk,eql->ekl", w * ddU, phi, phi) @ Minv
             else:
-                S = S + a[:, None, None] * Ci
-            We = (W.reshape(m, 8) * w).sum(axis=1) + self.V0[e] * U
-        return _Eval(F, J, theta, w, We, S.reshape(m, 8, 3, 3), D, ddU)
+                S = S + a[:, None, None] * inv3(np.einsum("nki,nkj->nij", Ff, Ff))
+            We = ((W.reshape(m, q) + U) * w).sum(axis=1)
+        return _Eval(F, J, theta, w, We, S.reshape(m, q, 3, 3), D, H)
 
     def kernel(self, u: np.ndarray, tangent: bool = True) -> KernelResult:
         """Internal force vector and (optionally) element tangent matrices at displacement ``u``.
 
         Parameters
         ----------
-        u : (N, 3) or (3N,) displacement, m.
-        tangent : compute the (M, 24, 24) element stiffness matrices too.
+        u : (n_nodes, 3) or (ndof,) displacement, m.
+        tangent : compute the (M, 3 nb, 3 nb) element stiffness matrices too.
         """
         u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
-        fe = np.zeros((self.n_elements, 24))
-        if tangent:
-            if self._Ke is None:
-                self._Ke = np.empty((self.n_elements, 24, 24))
-            Ke = self._Ke
+        nb, nq = self.nb, self.nq
+        fe = np.zeros((self.n_elements, 3 * nb))
+        if tangent and self._Ke is None:
+            self._Ke = np.empty((self.n_elements, 3 * nb, 3 * nb))
+        Ke = self._Ke
         valid = True
         min_J = np.inf
         for r, e in self._batches():
@@ -288,42 +281,41 @@ class SolidModel:
             min_J = min(min_J, float(ev.J.min()))
             m, F, S, w = len(e), ev.F, ev.S, ev.w
             dN = self.dNdX[e]
-            P = F @ S  # first Piola-Kirchhoff, (m, 8, 3, 3)
-            # f_ai = sum_g w P_iJ dN_aJ
-            fe[e] = np.einsum("eg,egaJ,egiJ->eai", w, dN, P, optimize=True).reshape(m, 24)
+            P = F @ S  # first Piola-Kirchhoff, (m, q, 3, 3)
+            fe[e] = np.einsum("eg,egaJ,egiJ->eai", w, dN, P, optimize=True).reshape(m, 3 * nb)
             if not tangent:
                 continue
-            # Green-Lagrange B operator in Voigt form, (m, 8, 6, 24)
-            T = np.einsum("egiJ,egaK->egJKai", F, dN, optimize=True)
-            B = T[:, :, VOIGT_I, VOIGT_J] + T[:, :, VOIGT_J, VOIGT_I]
-            B[:, :, :3] *= 0.5
-            B = B.reshape(m, 8, 6, 24)
-            DB = ev.D.reshape(m, 8, 6, 6) @ B
-            Bw = (B * w[:, :, None, None]).reshape(m, 48, 24)
-            K = np.matmul(Bw.transpose(0, 2, 1), DB.reshape(m, 48, 24))
-            SdN = (dN @ S) * w[:, :, None, None]  # (m, g, a, J)
-            Gab = np.matmul(
-                SdN.transpose(0, 2, 1, 3).reshape(m, 8, 24), dN.transpose(0, 1, 3, 2).reshape(m, 24, 8)
-            )
-            Kv = K.reshape(m, 8, 3, 8, 3)
-            for i in range(3):
-                Kv[:, :, i, :, i] += Gab
-            if ev.theta is not None:  # rank-one mean-dilatation term U''/V_e g g^T, g = d v_e / du
-                g = np.einsum("eg,egaJ,egiJ->eai", w, dN, cofactor3(F), optimize=True).reshape(m, 24)
-                K += (ev.ddU / self.V0[e])[:, None, None] * g[:, :, None] * g[:, None, :]
+            # first elasticity tensor A_iJkL = F_iI C_IJKL F_kK + delta_ik S_JL, (m, q, 3, 3, 3, 3)
+            C = ev.D[:, _VOIGT_OF[:, :, None, None], _VOIGT_OF[None, None, :, :]]
+            Ff = F.reshape(-1, 3, 3)
+            A = np.einsum("niI,nIJKL,nkK->niJkL", Ff, C, Ff, optimize=True).reshape(m, nq, 3, 3, 3, 3)
+            A += np.eye(3)[None, None, :, None, :, None] * S[:, :, None, :, None, :]
+            # K_(a i)(b k) = sum_q w dN_aJ A_iJkL dN_bL, as two batched matrix products
+            AJ = A.transpose(0, 1, 3, 2, 4, 5).reshape(m, nq, 3, 27)  # (J; i k L)
+            Y = (dN @ AJ).reshape(m, nq, nb, 3, 3, 3)  # (q, a, i, k, L)
+            Y = Y.transpose(0, 2, 3, 4, 1, 5).reshape(m, nb * 9, nq * 3)
+            wdN = (dN * w[:, :, None, None]).transpose(0, 1, 3, 2).reshape(m, nq * 3, nb)
+            K = (Y @ wdN).reshape(m, nb, 3, 3, nb).transpose(0, 1, 2, 4, 3).reshape(m, 3 * nb, 3 * nb)
+            if ev.H is not None:  # the condensed pressure: g^T H g, g_k = d(int phi_k J dV)/du
+                cof = cofactor3(F)
+                g = np.einsum("eq,eqk,eqiJ,eqaJ->ekai", w, self._phi[e], cof, dN, optimize=True)
+                g = g.reshape(m, -1, 3 * nb)
+                K += np.einsum("eka,ekl,elb->eab", g, ev.H, g, optimize=True)
+            assert Ke is not None
             Ke[e] = K
         f = np.bincount(self.edofs.ravel(), weights=fe.ravel(), minlength=self.ndof)
         return KernelResult(f, Ke if tangent else None, valid, min_J)
 
     # ------------------------------------------------------------ other fields
     def element_mass(self) -> np.ndarray:
-        """Consistent element mass matrices (M, 24, 24), kg."""
+        """Consistent element mass matrices (M, 3 nb, 3 nb), kg."""
         rho = np.array([m.rho for m in self.materials])[self.element_region]
-        Mab = np.einsum("e,eg,ga,gb->eab", rho, self.w, self._N, self._N)
-        Me = np.zeros((self.n_elements, 8, 3, 8, 3))
+        N = self.disc.N
+        Mab = np.einsum("e,eg,ga,gb->eab", rho, self.w, N, N)
+        Me = np.zeros((self.n_elements, self.nb, 3, self.nb, 3))
         for i in range(3):
             Me[:, :, i, :, i] = Mab
-        return Me.reshape(-1, 24, 24)
+        return Me.reshape(self.n_elements, 3 * self.nb, 3 * self.nb)
 
     def strain_energy(self, u: np.ndarray) -> float:
         """Total stored energy, J (nan if some element is inverted)."""
@@ -332,12 +324,12 @@ class SolidModel:
         return float("nan") if any(p is None for p in parts) else float(sum(p.W.sum() for p in parts))
 
     def jacobian_range(self, u: np.ndarray) -> dict[int, dict[str, float]]:
-        """Per region: min/max of J at the Gauss points and of the element mean dilatation ``v_e/V_e``."""
+        """Per region: min/max of J at the quadrature points and of the projected dilatation ``Pi J``."""
         u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
         out: dict[int, dict[str, float]] = {}
         for r, e in self._batches():
-            F, J, _, w, _ = self._element_state(r, e, u)
-            theta = (w * J).sum(axis=1) / self.V0[e]
+            J = det3(self.deformation_gradient(u, e))
+            theta = self._dilatation(e, J)
             d = out.setdefault(
                 r, {"min_J": np.inf, "max_J": -np.inf, "min_theta": np.inf, "max_theta": -np.inf}
             )
@@ -348,9 +340,9 @@ class SolidModel:
         return out
 
     def second_piola_kirchhoff(self, u: np.ndarray) -> np.ndarray:
-        """S at the Gauss points (M, 8, 3, 3), Pa (element pressure for mean-dilatation regions)."""
+        """S at the quadrature points (M, q, 3, 3), Pa (element pressure in mixed regions)."""
         u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
-        out = np.full((self.n_elements, 8, 3, 3), np.nan)
+        out = np.full((self.n_elements, self.nq, 3, 3), np.nan)
         for r, e in self._batches():
             ev = self._constitutive(r, e, u, need_D=False)
             if ev is not None:
@@ -358,7 +350,7 @@ class SolidModel:
         return out
 
     def cauchy_stress(self, u: np.ndarray) -> np.ndarray:
-        """Cauchy stress at the Gauss points (M, 8, 3, 3), Pa."""
+        """Cauchy stress at the quadrature points (M, q, 3, 3), Pa."""
         F = self.deformation_gradient(np.asarray(u).reshape(-1, 3))
         S = self.second_piola_kirchhoff(u)
         J = det3(F)

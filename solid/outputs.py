@@ -7,7 +7,7 @@ from typing import Literal
 import numpy as np
 import scipy.sparse as sp
 
-from .loads import QN, FacetSet, Loads
+from .loads import FacetSet, Loads
 from .model import SolidModel
 from .state import SolidState
 
@@ -94,6 +94,6 @@ def enclosed_volume(
     u = state.u if isinstance(state, SolidState) else np.asarray(state).reshape(-1, 3)
     x = model.points + u
     n = facets.area_vectors(x)  # (K, g, 3)
-    xa = np.einsum("ga,ka->kg", QN, x[facets.nodes, axis])
+    xa = np.einsum("ga,ka->kg", facets.rule.N, x[facets.nodes, axis])
     v = float((xa * n[:, :, axis]).sum())
     return -v if side == "outside" else v

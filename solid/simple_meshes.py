@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .model import HEX_FACES
+from .discretisation import HEX_FACES
 
 __all__ = ["structured_hexes", "box_mesh", "quarter_annulus_mesh", "boundary_quads", "select_quads"]
 

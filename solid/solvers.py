@@ -440,8 +440,9 @@ class DynamicSolver:
         self.engine = _Engine(model, fixed_dofs, options)
         Me = model.element_mass()
         self._m_ff, self._m_fd = self.engine.pattern.element_scatter(Me)
-        rows = np.repeat(model.edofs, 24, axis=1).ravel()
-        cols = np.tile(model.edofs, (1, 24)).ravel()
+        n = model.edofs.shape[1]
+        rows = np.repeat(model.edofs, n, axis=1).ravel()
+        cols = np.tile(model.edofs, (1, n)).ravel()
         self.mass = sp.csr_matrix((Me.ravel(), (rows, cols)), shape=(model.ndof, model.ndof))
 
     @property

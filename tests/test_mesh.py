@@ -23,7 +23,7 @@ from orchestrator.problem.mesh import (
 )
 from orchestrator.problem.scene import SceneError
 from solid import hex_volumes
-from solid.model import HEX_FACES
+from solid.discretisation import HEX_FACES
 
 #: Levels with stated accuracy; "draft" (quick looks, coupled-run tests) is checked separately.
 ACCURATE = ("coarse", "medium", "fine")

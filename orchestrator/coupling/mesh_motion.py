@@ -1,8 +1,8 @@
 """Fluid mesh motion: every fluid mesh point's displacement from the wall's.
 
 The fluid mesh follows the solid's wall as the harmonic extension of the wall displacement,
-computed with trilinear finite elements on the fluid's hexahedra (the kernel of
-:mod:`solid.model`). The result goes to :class:`foam_case.runner.FoamRunner` as its
+computed with trilinear finite elements on the fluid's hexahedra (the cell geometry of
+:mod:`solid.geometry`). The result goes to :class:`foam_case.runner.FoamRunner` as its
 ``mesh_motion`` callable, with ``CaseConfig.mesh_motion = "harmonic"``: the runner checks
 the moved mesh and hands it to OpenFOAM as the exact mesh at t_n + dt. This lives here, not
 in ``foam_case``, because ``foam_case`` knows nothing of finite elements.

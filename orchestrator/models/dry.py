@@ -78,7 +78,7 @@ def run_dry_cell(scene: Scene, out: str | Path, progress: bool = True) -> DryRes
         stresses.append(row["stress_avg"])
         volumes.append(row["cavity_volume"])
         if interval and step % interval == 0:
-            series.write(step, state.t, {"displacement": np.asarray(state.u)})
+            series.write(step, state.t, {"displacement": cell.model.vertex_values(state.u)})
         bar.set_postfix(strain=f"{row['strain']:.4f}", newton=iterations)
     return DryResult(
         n_steps=scene.n_steps,

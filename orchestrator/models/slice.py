@@ -6,8 +6,8 @@ displacement ``v``, its local fluid pressure ``p`` and its axial strain ``eps``,
 fluid flows along the tube as in a duct whose cross-section is the deformed cavity
 (Reynolds lubrication):
 
-* **Sections.** Finite-strain solves of the section (same materials, same Q1/P0 elements
-  as the 3D solid, one hex layer whose back face moves by ``eps`` times its thickness)
+* **Sections.** Finite-strain solves of the section (same materials, same elements as
+  the 3D solid, one hex layer whose every node moves by ``eps`` times its z along z)
   give, per unit length of the quarter section, the cavity area ``a``, the top-face force
   ``f``, the solid's axial force ``N``, the stored energy ``w``, the side-wall closure and
   the conductance ``k`` of the deformed cavity: the duct-flow problem ``-lap(phi) = 1`` in
@@ -55,7 +55,7 @@ from orchestrator.models.driver import (
     run_steps,
     track_closure,
 )
-from orchestrator.models.solid_cell import materials
+from orchestrator.models.solid_cell import solid_model
 from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint
 from orchestrator.outputs.history import History
 from orchestrator.outputs.layout import HISTORY_FILE, SLICE_TABLE_FILE
@@ -67,7 +67,6 @@ from solid import (
     FollowerPressure,
     Loads,
     NewtonOptions,
-    SolidModel,
     SolidState,
     StaticSolver,
     enclosed_volume,
@@ -147,21 +146,22 @@ class CrossSectionModel:
 
         self.scene, self.meshes = scene, meshes
         m = meshes.solid
-        self.model = SolidModel(m.points, m.hexes, m.region, materials(scene))
-        n = self.model.n_nodes
-        self.top_dofs = node_dofs(m.nodes("top"), [1])
+        self.model = solid_model(scene, m)
+        z = self.model.points[:, 2]
+        self.top_dofs = node_dofs(self.model.face_nodes(m.facets["top"]), [1])
         fixed = [
-            node_dofs(m.nodes("bottom"), [1]),
-            node_dofs(m.nodes("symmetry_x"), [0]),
-            node_dofs(m.nodes("outer"), [0]),
-            node_dofs(np.arange(n), [2]),
+            node_dofs(self.model.face_nodes(m.facets["bottom"]), [1]),
+            node_dofs(self.model.face_nodes(m.facets["symmetry_x"]), [0]),
+            node_dofs(self.model.face_nodes(m.facets["outer"]), [0]),
+            node_dofs(np.arange(self.model.n_nodes), [2]),
             self.top_dofs,
         ]
         self.fixed = np.unique(np.concatenate(fixed))
         self._top_mask = np.isin(self.fixed, self.top_dofs)
-        # generalized plane strain: the face z = thickness moves by eps * thickness along z
-        self.back_dofs = node_dofs(np.arange(len(meshes.plane_ids), n), [2])
-        self._back_mask = np.isin(self.fixed, self.back_dofs)
+        # generalized plane strain: every node moves by eps * z along z; the axial force is the
+        # reaction of the face z = thickness
+        self._z_of_fixed = np.where(self.fixed % 3 == 2, z[self.fixed // 3], 0.0)
+        self.back_dofs = node_dofs(np.flatnonzero(np.isclose(z, meshes.thickness)), [2])
         self.solver = StaticSolver(
             self.model,
             self.fixed,
@@ -215,7 +215,7 @@ class CrossSectionModel:
         SolidFailed
             The solid's Newton did not converge (the message says how far it got).
         """
-        values = np.where(self._top_mask, v, 0.0) + np.where(self._back_mask, eps * self.length, 0.0)
+        values = np.where(self._top_mask, v, 0.0) + eps * self._z_of_fixed
         loads = self._loads(p)
         state, info = self.solver.solve(
             start, values, loads, start_loads=self._loads(start_p if start_p is not None else 0.0)

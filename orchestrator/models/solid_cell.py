@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from orchestrator.coupling.participants import SolidFailed, SolidStep
-from orchestrator.problem.mesh import MATRIX, TUBE, CellMeshes
+from orchestrator.problem.mesh import MATRIX, TUBE, CellMeshes, SolidMesh
 from orchestrator.problem.scene import Scene
 from solid import (
     DynamicOptions,
@@ -60,6 +60,12 @@ def materials(scene: Scene) -> list:
     mats[MATRIX] = NeoHookean(G=scene.matrix.G, nu=scene.matrix.nu, rho=scene.matrix.rho)
     mats[TUBE] = SaintVenantKirchhoff(E=scene.tube.E, nu=scene.tube.nu, rho=scene.tube.rho)
     return mats
+
+
+def solid_model(scene: Scene, mesh: SolidMesh) -> SolidModel:
+    """The solid model of a cell's (or a section's) mesh with the scene's materials and elements."""
+    n = scene.numerics
+    return SolidModel(mesh.points, mesh.hexes, mesh.region, materials(scene), element=n.tube_element)
 
 
 def _side_wall_probe(meshes: CellMeshes, z_target: float) -> int:
@@ -144,9 +150,9 @@ class SolidCell:
 
     def __post_init__(self):
         mesh = self.meshes.solid
-        self.model = SolidModel(mesh.points, mesh.hexes, mesh.region, materials(self.scene))
-        fixed = [node_dofs(mesh.nodes(name), [c]) for name, c in ZERO_DISPLACEMENT]
-        self.top_dofs = node_dofs(mesh.nodes("top"), [1])
+        self.model = solid_model(self.scene, mesh)
+        fixed = [node_dofs(self.model.face_nodes(mesh.facets[name]), [c]) for name, c in ZERO_DISPLACEMENT]
+        self.top_dofs = node_dofs(self.model.face_nodes(mesh.facets["top"]), [1])
         self.fixed_dofs = np.unique(np.concatenate(fixed + [self.top_dofs]))
         self._top_mask = np.isin(self.fixed_dofs, self.top_dofs)
         if self.scene.numerics.solid_dynamics == "dynamic":
@@ -287,7 +293,7 @@ class CellSolid:
 
     def point_data(self) -> dict[str, np.ndarray]:
         """Fields of the accepted state for the VTU series."""
-        return {"displacement": np.asarray(self.state.u)}
+        return {"displacement": self.cell.model.vertex_values(self.state.u)}
 
     def restart_token(self) -> dict[str, np.ndarray]:
         s = self.state

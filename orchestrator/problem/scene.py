@@ -68,6 +68,11 @@ class LoadingConfig:
     omega: float = quantity(20.0 * math.pi, "rad/s", 0.0, doc="angular frequency")
 
 
+def _solid_elements() -> tuple[str, ...]:
+    """The solid's element families, read when a value is checked (the scene loads no solver)."""
+    return tuple(importlib.import_module("solid.discretisation").ELEMENTS)
+
+
 @dataclass(frozen=True)
 class NumericsConfig:
     mesh: str = choice("coarse", MESH_LEVELS, doc="mesh level")
@@ -78,6 +83,22 @@ class NumericsConfig:
     fidelity: str = choice("3d", FIDELITIES, doc="3d coupled run, slice model, or automatic")
     solid_dynamics: str = choice("quasi-static", SOLID_DYNAMICS, doc="solid time integration")
     vtu_interval: int = integer(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
+    tube_element: str = choice(
+        "hex1", _solid_elements, doc="tube elements: hex1 trilinear, hexs2 20-node, hex2 27-node"
+    )
+    matrix_element: str = choice(
+        "hex1",
+        _solid_elements,
+        doc="matrix elements, pressure condensed per element (P0 for hex1, P1 for hexs2 and hex2);"
+        " today the tube's (one family per mesh keeps the interface conforming)",
+    )
+
+    def __post_init__(self):
+        if self.matrix_element != self.tube_element:
+            raise SceneError(
+                f"numerics.matrix_element = {self.matrix_element!r} must equal numerics.tube_element = "
+                f"{self.tube_element!r} (one element family per mesh)"
+            )
 
 
 def _coupling_registry(name: str) -> Callable[[], tuple[str, ...]]:

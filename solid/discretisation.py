@@ -1,0 +1,177 @@
+"""The mesh, elements, quadrature and node numbering, as scikit-fem builds them.
+
+The solid takes its mesh as plain arrays (points in m, hexahedra in VTK order). This
+module turns them into a scikit-fem ``MeshHex`` and a scalar ``Basis`` of the chosen
+element, and hands the kernel plain arrays: per element the shape-function values and
+gradients at the quadrature points, the quadrature weights times the Jacobian
+determinant, and the element's nodes. A *node* is a scalar dof of the basis (scikit-fem
+numbers the mesh vertices first, so node ``i < n_vertices`` is mesh point ``i``; then
+edge, face and interior nodes); the solid's vector dofs are ``3 * node + component``.
+
+Element families (one per mesh, :data:`ELEMENTS`):
+
+- ``"hex1"``: trilinear, 8 nodes, 2x2x2 Gauss points;
+- ``"hexs2"``: quadratic serendipity, 20 nodes, 3x3x3 Gauss points;
+- ``"hex2"``: triquadratic Lagrange, 27 nodes, 3x3x3 Gauss points.
+
+The geometry stays trilinear (the mesh's straight-edged hexes): the higher-order nodes
+sit at edge midpoints, face and element centres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import skfem
+from skfem.io.meshio import INV_HEX_MAPPING
+from skfem.quadrature import get_quadrature
+
+__all__ = ["ELEMENTS", "FACE_ELEMENTS", "HEX_FACES", "Discretisation", "FaceRule", "face_rule"]
+
+#: Element family name -> (scikit-fem hexahedral element, its face trace element, quadrature order).
+ELEMENTS: dict[str, tuple[type, type, int]] = {
+    "hex1": (skfem.ElementHex1, skfem.ElementQuad1, 2),
+    "hexs2": (skfem.ElementHexS2, skfem.ElementQuadS2, 4),
+    "hex2": (skfem.ElementHex2, skfem.ElementQuad2, 4),
+}
+#: Nodes per face -> face element (the trace of the hexahedral family).
+FACE_ELEMENTS = {4: "hex1", 8: "hexs2", 9: "hex2"}
+
+#: The six faces of a VTK hexahedron (local vertex ids), each ordered so that the right-hand
+#: normal points outward.
+HEX_FACES = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
+_VTK_TO_SKFEM = np.asarray(INV_HEX_MAPPING[:8])  # skfem local vertex s is VTK local vertex _VTK_TO_SKFEM[s]
+#: Corners of the unit square in face order, and of the unit cube in VTK order.
+_QUAD_CORNERS = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+_VTK_CORNERS = np.array(
+    [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], dtype=float
+)
+
+
+def _check_element(element: str) -> None:
+    if element not in ELEMENTS:
+        raise ValueError(f"element = {element!r} is not one of {', '.join(ELEMENTS)}")
+
+
+@dataclass(frozen=True, eq=False)
+class FaceRule:
+    """Shape functions of a quadrilateral face at its quadrature points.
+
+    Face nodes are ordered as scikit-fem's quadrilaterals: 4 corners counter-clockwise,
+    then the mid-sides (0-1, 1-2, 2-3, 3-0), then the centre.
+
+    Attributes
+    ----------
+    N : (g, n) values; dN : (g, n, 2) derivatives in the unit square's coordinates;
+    w : (g,) weights (they sum to 1, the unit square's area).
+    """
+
+    N: np.ndarray
+    dN: np.ndarray
+    w: np.ndarray
+
+    @property
+    def n_nodes(self) -> int:
+        return self.N.shape[1]
+
+
+def face_rule(n_nodes: int) -> FaceRule:
+    """The :class:`FaceRule` of the face with ``n_nodes`` (4, 8 or 9) nodes."""
+    if n_nodes not in FACE_ELEMENTS:
+        raise ValueError(f"faces have 4, 8 or 9 nodes, not {n_nodes}")
+    _, face_element, order = ELEMENTS[FACE_ELEMENTS[n_nodes]]
+    el = face_element()
+    X, w = get_quadrature(el.refdom, order)
+    values = [el.lbasis(X, i) for i in range(n_nodes)]
+    N = np.stack([v[0] for v in values], axis=1)
+    dN = np.stack([v[1] for v in values], axis=1).transpose(2, 1, 0)
+    return FaceRule(N, dN, w)
+
+
+class Discretisation:
+    """A scikit-fem mesh and scalar basis of one element family, as arrays.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Mesh vertices, m.
+    hexes : (M, 8) int
+        Vertex ids per element, VTK hexahedron order.
+    element : str
+        A key of :data:`ELEMENTS`.
+
+    Attributes
+    ----------
+    mesh : skfem.MeshHex
+    basis : skfem.CellBasis
+        The scalar basis (its dofs are the nodes).
+    nodes : (n_nodes, 3) float
+        Reference coordinates of every node (vertices first), m.
+    element_nodes : (M, nb) int
+        Nodes of each element, in scikit-fem's local order.
+    N : (nq, nb) float
+        Shape-function values at the quadrature points (the same in every element).
+    dN : (M, nq, nb, 3) float
+        Shape-function gradients with respect to the reference configuration, 1/m.
+    w : (M, nq) float
+        Quadrature weight times the Jacobian determinant, m^3.
+    x_q : (M, nq, 3) float
+        Reference coordinates of the quadrature points, m.
+    """
+
+    def __init__(self, points: np.ndarray, hexes: np.ndarray, element: str = "hex1") -> None:
+        _check_element(element)
+        hex_element, _, order = ELEMENTS[element]
+        self.element = element
+        self.mesh = skfem.MeshHex(
+            np.ascontiguousarray(np.asarray(points, dtype=float).T),
+            np.ascontiguousarray(np.asarray(hexes, dtype=np.int64)[:, _VTK_TO_SKFEM].T),
+        )
+        el = hex_element()
+        self.basis = skfem.Basis(self.mesh, el, intorder=order)
+        b = self.basis
+        self.n_vertices = len(points)
+        self.n_nodes = b.N
+        self.nodes = np.array(b.doflocs.T)
+        # the vertices no element uses have no doflocs (and those after the last used one no node)
+        k = min(self.n_nodes, self.n_vertices)
+        self.nodes[:k] = np.asarray(points, dtype=float)[:k]
+        self.element_nodes = np.ascontiguousarray(b.element_dofs.T, dtype=np.int64)
+        self.dN = np.ascontiguousarray(
+            np.stack([phi[0].grad for phi in b.basis], axis=0).transpose(2, 3, 0, 1)
+        )
+        self.N = np.stack([phi[0].value[0] for phi in b.basis], axis=1)
+        self.w = np.ascontiguousarray(b.dx)
+        self.x_q = np.ascontiguousarray(np.asarray(b.global_coordinates().value).transpose(1, 2, 0))
+        self._face_local = self._face_local_nodes(el)
+
+    @staticmethod
+    def _face_local_nodes(el) -> np.ndarray:
+        """(6, nf) local node of each VTK face's nodes, in :class:`FaceRule` order."""
+        ref = np.asarray(el.doflocs, dtype=float)  # (nb, 3) in scikit-fem's local order
+        # scikit-fem's local vertex s is VTK vertex _VTK_TO_SKFEM[s]: the inverse map
+        corner_of_vtk = np.empty(8, dtype=np.int64)
+        corner_of_vtk[_VTK_TO_SKFEM] = np.arange(8)
+        nf = {8: 4, 20: 8, 27: 9}[len(ref)]
+        out = np.empty((6, nf), dtype=np.int64)
+        quad_nodes = skfem.ElementQuad2().doflocs[:nf]  # face node positions on the unit square
+        for f, face in enumerate(HEX_FACES):
+            corners = ref[corner_of_vtk[face]]  # (4, 3) reference coordinates of the face corners
+            # bilinear map of the unit square onto this reference face
+            s, t = quad_nodes[:, 0:1], quad_nodes[:, 1:2]
+            pos = (
+                (1 - s) * (1 - t) * corners[0]
+                + s * (1 - t) * corners[1]
+                + s * t * corners[2]
+                + (1 - s) * t * corners[3]
+            )
+            d = np.linalg.norm(ref[None, :, :] - pos[:, None, :], axis=2)
+            out[f] = np.argmin(d, axis=1)
+            if not np.allclose(d[np.arange(nf), out[f]], 0.0):
+                raise RuntimeError("face node lookup failed: the element's nodes are not where expected")
+        return out
+
+    def face_nodes(self, elements: np.ndarray, faces: np.ndarray) -> np.ndarray:
+        """Nodes (K, nf) of face ``faces[k]`` (0..5, :data:`HEX_FACES`) of element ``elements[k]``."""
+        return self.element_nodes[np.asarray(elements)[:, None], self._face_local[np.asarray(faces)]]
