@@ -28,11 +28,11 @@ Example::
 """
 
 from . import outputs as _outputs
+from .discretisation import ELEMENTS
+from .geometry import hex_gradients, hex_jacobians, hex_volumes
 from .linalg import LinearSolver, pardiso_available
 from .loads import DeadTraction, FacetSet, FollowerPressure, Loads
 from .materials import Material, NeoHookean, SaintVenantKirchhoff
-from .discretisation import ELEMENTS
-from .geometry import hex_gradients, hex_jacobians, hex_volumes
 from .model import SolidModel, node_dofs
 from .outputs import *  # noqa: F403 - the output functions, listed in outputs.__all__
 from .solvers import DynamicOptions, DynamicSolver, NewtonOptions, SolveInfo, StaticSolver
