@@ -168,7 +168,11 @@ class SolidModel:
         self.dNdX = disc.dN
         self.w = disc.w
         self.V0 = self.w.sum(axis=1)
-        self.chunk = int(chunk) if chunk else max(16, 2**14 // (self.nq * self.nb))
+        self.chunk = int(chunk) if chunk else max(32, 2**16 // (self.nq * self.nb))
+        # dN_aJ per element as (a, q J): the force is then one batched matrix product
+        self._dN_a = np.ascontiguousarray(self.dNdX.transpose(0, 2, 1, 3)).reshape(
+            self.n_elements, self.nb, -1
+        )
         self.regions = [np.flatnonzero(self.element_region == r) for r in range(nreg)]
         self._phi, self._Minv = self._pressure_space(disc, PRESSURE_MODES[element])
         self._Ke: np.ndarray | None = None
@@ -215,8 +219,8 @@ class SolidModel:
 
     def deformation_gradient(self, u: np.ndarray, elems: np.ndarray | slice = slice(None)) -> np.ndarray:
         """F at the quadrature points of ``elems``: (m, q, 3, 3)."""
-        ue = u.reshape(-1, 3)[self.element_nodes[elems]]
-        return np.eye(3) + np.einsum("eai,egaJ->egiJ", ue, self.dNdX[elems], optimize=True)
+        ue = u.reshape(-1, 3)[self.element_nodes[elems]]  # (m, a, i)
+        return np.eye(3) + ue.transpose(0, 2, 1)[:, None] @ self.dNdX[elems]
 
     def _dilatation(self, e: np.ndarray, J: np.ndarray) -> np.ndarray:
         """Projected dilatation ``Pi J`` at the quadrature points (m, q)."""
@@ -250,10 +254,10 @@ class SolidModel:
             a = (p * J).ravel()
             if need_D:
                 D = np.array(D)
-                add_pressure_terms(S, D, inv3(np.einsum("nki,nkj->nij", Ff, Ff)), a, a)
+                add_pressure_terms(S, D, inv3(Ff.transpose(0, 2, 1) @ Ff), a, a)
                 H = Minv @ np.einsum("eq,eqk,eql->ekl", w * ddU, phi, phi) @ Minv
             else:
-                S = S + a[:, None, None] * inv3(np.einsum("nki,nkj->nij", Ff, Ff))
+                S = S + a[:, None, None] * inv3(Ff.transpose(0, 2, 1) @ Ff)
             We = ((W.reshape(m, q) + U) * w).sum(axis=1)
         return _Eval(F, J, theta, w, We, S.reshape(m, q, 3, 3), D, H)
 
@@ -282,27 +286,30 @@ class SolidModel:
             m, F, S, w = len(e), ev.F, ev.S, ev.w
             dN = self.dNdX[e]
             P = F @ S  # first Piola-Kirchhoff, (m, q, 3, 3)
-            fe[e] = np.einsum("eg,egaJ,egiJ->eai", w, dN, P, optimize=True).reshape(m, 3 * nb)
+            wP = (P * w[:, :, None, None]).transpose(0, 1, 3, 2).reshape(m, nq * 3, 3)  # (q J, i)
+            fe[e] = (self._dN_a[e] @ wP).reshape(m, 3 * nb)
             if not tangent:
                 continue
             # first elasticity tensor A_iJkL = F_iI C_IJKL F_kK + delta_ik S_JL, (m, q, 3, 3, 3, 3)
-            C = ev.D[:, _VOIGT_OF[:, :, None, None], _VOIGT_OF[None, None, :, :]]
-            Ff = F.reshape(-1, 3, 3)
-            A = np.einsum("niI,nIJKL,nkK->niJkL", Ff, C, Ff, optimize=True).reshape(m, nq, 3, 3, 3, 3)
+            n = m * nq
+            C = ev.D[:, _VOIGT_OF[:, :, None, None], _VOIGT_OF[None, None, :, :]].reshape(n, 3, 27)
+            Ff = F.reshape(n, 3, 3)
+            FC = (Ff @ C).reshape(n, 9, 3, 3).transpose(0, 1, 3, 2)  # (i J, L, K)
+            A = (FC @ Ff.transpose(0, 2, 1)[:, None]).reshape(m, nq, 3, 3, 3, 3).transpose(0, 1, 2, 3, 5, 4)
             A += np.eye(3)[None, None, :, None, :, None] * S[:, :, None, :, None, :]
-            # K_(a i)(b k) = sum_q w dN_aJ A_iJkL dN_bL, as two batched matrix products
-            AJ = A.transpose(0, 1, 3, 2, 4, 5).reshape(m, nq, 3, 27)  # (J; i k L)
-            Y = (dN @ AJ).reshape(m, nq, nb, 3, 3, 3)  # (q, a, i, k, L)
-            Y = Y.transpose(0, 2, 3, 4, 1, 5).reshape(m, nb * 9, nq * 3)
-            wdN = (dN * w[:, :, None, None]).transpose(0, 1, 3, 2).reshape(m, nq * 3, nb)
-            K = (Y @ wdN).reshape(m, nb, 3, 3, nb).transpose(0, 1, 2, 4, 3).reshape(m, 3 * nb, 3 * nb)
-            if ev.H is not None:  # the condensed pressure: g^T H g, g_k = d(int phi_k J dV)/du
-                cof = cofactor3(F)
-                g = np.einsum("eq,eqk,eqiJ,eqaJ->ekai", w, self._phi[e], cof, dN, optimize=True)
-                g = g.reshape(m, -1, 3 * nb)
-                K += np.einsum("eka,ekl,elb->eab", g, ev.H, g, optimize=True)
+            # K_(a i)(b k) = sum_q w dN_aJ A_iJkL dN_bL as two batched matrix products, ordered so
+            # that the large intermediate comes out in the layout the second one needs
+            AJ = A.transpose(0, 1, 3, 2, 4, 5).reshape(m, nq, 27, 3)  # (q; J i k, L)
+            wdN = (dN * w[:, :, None, None]).transpose(0, 1, 3, 2)  # (q; L, b)
+            Z = (AJ @ wdN).reshape(m, nq * 3, 9 * nb)  # (q J; i k b)
+            K = (self._dN_a[e] @ Z).reshape(m, nb, 3, 3, nb)  # (a, i, k, b)
             assert Ke is not None
-            Ke[e] = K
+            Kv = Ke.reshape(self.n_elements, nb, 3, nb, 3)
+            Kv[e] = K.transpose(0, 1, 2, 4, 3)
+            if ev.H is not None:  # the condensed pressure: g^T H g, g_k = d(int phi_k J dV)/du
+                cofdN = (dN @ cofactor3(F).transpose(0, 1, 3, 2)).reshape(m, nq, 3 * nb)  # (q, a i)
+                g = (self._phi[e] * w[:, :, None]).transpose(0, 2, 1) @ cofdN  # (m, k, 3 nb)
+                Ke[e] += g.transpose(0, 2, 1) @ (ev.H @ g)
         f = np.bincount(self.edofs.ravel(), weights=fe.ravel(), minlength=self.ndof)
         return KernelResult(f, Ke if tangent else None, valid, min_J)
 

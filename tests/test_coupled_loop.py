@@ -150,12 +150,12 @@ class _FailingSolid(CellSolid):
         super().__init__(cell)
         self.fail_step, self.calls = fail_step, 0
 
-    def step(self, t_next, interface_forces):
+    def step(self, t_next, loads):
         step = round(t_next / self.cell.scene.time_step)
         if step == self.fail_step and self.calls == 0:
             self.calls += 1
             raise SolidFailed(f"solid Newton failed at t = {t_next:.6g} s: no convergence after 4 cuts")
-        return super().step(t_next, interface_forces)
+        return super().step(t_next, loads)
 
 
 def test_a_solid_failing_on_the_predictor_stops_as_solid_failed(tmp_path):

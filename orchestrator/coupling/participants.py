@@ -67,6 +67,10 @@ class FluidLoads:
     forces : (n, 3)
         Nodal forces of the fluid on the solid's interface nodes (N), in the solid's
         interface node order.
+    face_forces : (K, 3) or None
+        The same forces per interface face before they were shared out to the face's
+        corners (N), in the order of the solid mesh's ``interface`` facets: a solid with
+        higher-order faces distributes them with its own shape functions.
     centre_pressure : float
         Fluid pressure at the tube centre z = 0 (Pa).
     exit_velocity : float
@@ -79,6 +83,7 @@ class FluidLoads:
     centre_pressure: float
     exit_velocity: float
     exit_flow_rate: float
+    face_forces: np.ndarray | None = None
 
 
 class FluidParticipant(Protocol):
@@ -122,9 +127,12 @@ class SolidStep:
 class SolidParticipant(Protocol):
     """A solid solver behind the coupling loop, with the observables a cell run records."""
 
-    def step(self, t_next: float, interface_forces: np.ndarray) -> SolidStep:
-        """Solve t_next from the accepted state under ``interface_forces`` ((n, 3), N, from
-        the fluid); repeatable."""
+    def step(self, t_next: float, loads: FluidLoads) -> SolidStep:
+        """Solve t_next from the accepted state under the fluid's ``loads``; repeatable."""
+        ...
+
+    def interface_work(self) -> float:
+        """Work of the fluid on the solid over the last ``step`` (J, trapezoidal rule)."""
         ...
 
     def accept(self) -> None:
@@ -133,10 +141,6 @@ class SolidParticipant(Protocol):
 
     def interface_displacement(self) -> np.ndarray:
         """(n, 3) displacement of the interface nodes in the accepted state (m)."""
-        ...
-
-    def interface_forces(self) -> np.ndarray:
-        """(n, 3) interface forces the accepted state was solved under (N)."""
         ...
 
     def side_wall_closure(self, interface_displacement: np.ndarray) -> Any:

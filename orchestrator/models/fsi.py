@@ -259,7 +259,7 @@ class CoupledRun:
             t1 = time.perf_counter()
             self.timers.fluid += t1 - t0
             try:
-                solid = self.solid.step(t_next, loads.forces)
+                solid = self.solid.step(t_next, loads)
             except ParticipantError as exc:
                 raise self._overshoot(exc, first=not trial) from exc
             finally:
@@ -295,9 +295,9 @@ class CoupledRun:
             )
         x_new = result.x.reshape(-1, 3)
         loads: FluidLoads = trial["fluid"]
-        # Work of the wall on the fluid: -(mean force of the fluid on the wall) . (wall motion).
-        f_mean = 0.5 * (self.solid.interface_forces() + loads.forces)
-        self.fluid_work -= float(np.sum(f_mean * (x_new - self.previous[-1])))
+        # Work of the wall on the fluid: minus the fluid's work on the solid, counted on the
+        # solid's own nodes (higher-order faces included) so the energy balance closes.
+        self.fluid_work -= self.solid.interface_work()
         self.previous = (self.previous + [x_new])[-PREDICTOR_HISTORY:]
         self.step += 1
         # The solid accepts in memory; the fluid accepts (and prunes t_n on disk) only after

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from orchestrator.coupling.participants import SolidFailed, SolidStep
+from orchestrator.coupling.participants import FluidLoads, SolidFailed, SolidStep
 from orchestrator.problem.mesh import MATRIX, TUBE, CellMeshes, SolidMesh
 from orchestrator.problem.scene import Scene
 from solid import (
@@ -155,7 +155,8 @@ class SolidCell:
         self.top_dofs = node_dofs(self.model.face_nodes(mesh.facets["top"]), [1])
         self.fixed_dofs = np.unique(np.concatenate(fixed + [self.top_dofs]))
         self._top_mask = np.isin(self.fixed_dofs, self.top_dofs)
-        if self.scene.numerics.solid_dynamics == "dynamic":
+        self.quasi_static = self.scene.numerics.solid_dynamics != "dynamic"
+        if not self.quasi_static:
             self.solver = DynamicSolver(self.model, self.fixed_dofs, self.newton, DynamicOptions())
         else:
             self.solver = StaticSolver(self.model, self.fixed_dofs, self.newton)
@@ -249,7 +250,12 @@ class CellSolid:
     """The solid participant of a coupled run (:class:`~orchestrator.coupling.participants.SolidParticipant`):
     a :class:`SolidCell` with its accepted state and the forces that state was solved under.
 
-    Interface arrays are (n, 3) in ``meshes.solid_interface_nodes`` order.
+    Interface arrays are (n, 3) in ``meshes.solid_interface_nodes`` order (mesh vertices).
+    The fluid's force on each interface face is spread over the face's nodes with the
+    element's own shape functions, ``f_a = F int N_a dA / A`` (for a trilinear face, its
+    four corners): the resultant is the fluid's exactly, and so is the moment of its
+    traction, uniform on each face. Without face forces, the nodal forces are applied at the
+    vertices as they come.
     """
 
     def __init__(self, cell: SolidCell):
@@ -257,39 +263,58 @@ class CellSolid:
         self.mesh = cell.meshes.solid
         self.nodes = cell.meshes.solid_interface_nodes
         self.state = cell.initial_state()
-        self.loads = Loads()
-        self._trial: tuple[SolidState, Loads] | None = None
+        self.forces = np.zeros((cell.model.n_nodes, 3))  #: nodal forces of the accepted state, N
+        facets = cell.interface
+        self._shares = facets.area_matrix.sum(axis=2) / facets.area_matrix.sum(axis=(1, 2))[:, None]
+        self._trial: tuple[SolidState, np.ndarray] | None = None
 
-    def _loads(self, interface_forces: np.ndarray) -> Loads:
+    def nodal_forces(self, loads: FluidLoads) -> np.ndarray:
+        """The fluid's loads as nodal forces on every solid node (n_nodes, 3), N."""
         forces = np.zeros((self.cell.model.n_nodes, 3))
-        forces[self.nodes] = interface_forces
-        return Loads(nodal_forces=forces)
+        if loads.face_forces is None:
+            forces[self.nodes] = loads.forces
+        else:
+            f = self._shares[:, :, None] * np.asarray(loads.face_forces)[:, None, :]
+            np.add.at(forces, self.cell.interface.nodes, f)
+        return forces
 
-    def step(self, t_next: float, interface_forces: np.ndarray) -> SolidStep:
-        loads = self._loads(interface_forces)
-        state, info = self.cell.solve(self.state, t_next, loads, start_loads=self.loads)
-        self._trial = (state, loads)
+    @staticmethod
+    def _loads(forces: np.ndarray) -> Loads:
+        return Loads(nodal_forces=forces) if np.any(forces) else Loads()
+
+    def step(self, t_next: float, loads: FluidLoads) -> SolidStep:
+        forces = self.nodal_forces(loads)
+        start, start_forces = self.state, self.forces
+        if self._trial is not None and self._trial[0].t == t_next and self.cell.quasi_static:
+            # A later coupling iteration of the same step: equilibrium does not depend on the
+            # path, and the last iterate's solution is much closer than the accepted state.
+            start, start_forces = self._trial
+        state, info = self.cell.solve(
+            start, t_next, self._loads(forces), start_loads=self._loads(start_forces)
+        )
+        self._trial = (state, forces)
         return SolidStep(np.asarray(state.u[self.nodes]), info.total_iterations)
+
+    def interface_work(self) -> float:
+        if self._trial is None:
+            raise RuntimeError("interface_work: no solid step to measure")
+        state, forces = self._trial
+        return float(np.sum(0.5 * (self.forces + forces) * (state.u - self.state.u)))
 
     def accept(self) -> None:
         if self._trial is None:
             raise RuntimeError("accept: no solid step to accept")
-        self.state, self.loads = self._trial
+        self.state, self.forces = self._trial
         self._trial = None
 
     def interface_displacement(self) -> np.ndarray:
         return np.asarray(self.state.u[self.nodes])
 
-    def interface_forces(self) -> np.ndarray:
-        if self.loads.nodal_forces is None:
-            return np.zeros((len(self.nodes), 3))
-        return np.asarray(self.loads.nodal_forces)[self.nodes]
-
     def side_wall_closure(self, interface_displacement: np.ndarray) -> Closure:
         return self.cell.side_wall_closure(interface_displacement)
 
     def observe(self) -> dict[str, float]:
-        return self.cell.observe(self.state, self.loads)
+        return self.cell.observe(self.state, self._loads(self.forces))
 
     def point_data(self) -> dict[str, np.ndarray]:
         """Fields of the accepted state for the VTU series."""
@@ -297,10 +322,9 @@ class CellSolid:
 
     def restart_token(self) -> dict[str, np.ndarray]:
         s = self.state
-        return {"u": s.u, "v": s.v, "a": s.a, "t": np.array(s.t), "forces": self.interface_forces()}
+        return {"u": s.u, "v": s.v, "a": s.a, "t": np.array(s.t), "forces": self.forces}
 
     def restore(self, token: dict[str, np.ndarray]) -> None:
         self.state = SolidState(token["u"], token["v"], token["a"], float(token["t"]))
-        forces = np.asarray(token["forces"])
-        self.loads = self._loads(forces) if np.any(forces) else Loads()
+        self.forces = np.array(token["forces"])
         self._trial = None

@@ -105,7 +105,11 @@ class SqueezeFilmFluid:
         self._pending = volume
         # exit velocity on the axis: plane Poiseuille peak, 1.5 x the mean over the rest section
         return FluidLoads(
-            forces, self.resistance * outflow * L / 2.0, 1.5 * outflow / self.rest_area, outflow
+            forces,
+            self.resistance * outflow * L / 2.0,
+            1.5 * outflow / self.rest_area,
+            outflow,
+            face_forces=quad_force,
         )
 
     def accept(self) -> None:

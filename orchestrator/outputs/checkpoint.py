@@ -19,7 +19,7 @@ from orchestrator.outputs.layout import CHECKPOINT_DIR, CHECKPOINT_FILE, CHECKPO
 
 _META = "meta"
 #: Bump when what a checkpoint holds changes: older checkpoints are refused, not misread.
-CHECKPOINT_FORMAT = 2
+CHECKPOINT_FORMAT = 3  # 3: the solid keeps its nodal forces on every node (quadratic faces)
 
 
 class CheckpointError(Exception):

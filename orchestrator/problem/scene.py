@@ -84,10 +84,10 @@ class NumericsConfig:
     solid_dynamics: str = choice("quasi-static", SOLID_DYNAMICS, doc="solid time integration")
     vtu_interval: int = integer(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
     tube_element: str = choice(
-        "hex1", _solid_elements, doc="tube elements: hex1 trilinear, hexs2 20-node, hex2 27-node"
+        "hex2", _solid_elements, doc="tube elements: hex1 trilinear, hexs2 20-node, hex2 27-node"
     )
     matrix_element: str = choice(
-        "hex1",
+        "hex2",
         _solid_elements,
         doc="matrix elements, pressure condensed per element (P0 for hex1, P1 for hexs2 and hex2);"
         " today the tube's (one family per mesh keeps the interface conforming)",
