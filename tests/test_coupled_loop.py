@@ -28,8 +28,11 @@ from orchestrator.problem.mesh import build_meshes
 from orchestrator.problem.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
-#: The draft cell at 6 steps per cycle: the loop's paths, not accurate numbers.
-BASE = ["numerics.mesh=draft", "numerics.vtu_interval=0", "numerics.steps_per_cycle=6"]
+#: The draft cell at 6 steps per cycle: the loop's paths, not accurate numbers; trilinear
+#: elements, whose solves are 6x cheaper (the loop does not depend on the element; the
+#: default quadratic one has its own balance test below).
+TRILINEAR = ["numerics.tube_element=hex1", "numerics.matrix_element=hex1"]
+BASE = ["numerics.mesh=draft", "numerics.vtu_interval=0", "numerics.steps_per_cycle=6", *TRILINEAR]
 
 
 def scene(*overrides: str):
@@ -66,6 +69,24 @@ def test_a_full_run_finishes_with_its_energy_and_mass_balanced(straight):
     q = h["exit_flow_rate"][1:]
     assert np.max(np.abs(q - loss)) < 2e-3 * np.abs(q).max()
     assert 1.0 < result.summary["mean_coupling_iterations"] <= 6.0
+
+
+def test_the_default_quadratic_solid_keeps_mass_and_energy_balanced(tmp_path):
+    """The same run with the default triquadratic elements (27-node hexes): the fluid's face
+    forces enter through the faces' own shape functions and its work is counted on the
+    solid's nodes, so the energy balance stays within 5e-5 (measured 1.1e-5). The fluid sees
+    the wall only at the mesh vertices, the solid's cavity is bounded by its curved
+    quadratic faces: outflow and the solid cavity's volume rate differ by at most 5e-3 of
+    the largest outflow (measured 3.9e-3 at 9 steps; the issue's bound is 5e-3 of peak)."""
+    s = load_scene(ROOT / "cases" / "default.toml", BASE[:3] + ["numerics.cycles=1.5"])
+    assert s.numerics.tube_element == s.numerics.matrix_element == "hex2"
+    result = squeeze_film_run(s, tmp_path).run(progress=False)
+    assert result.summary["status"] == "finished"
+    assert abs(result.summary["energy_balance_error"]) < 5e-5
+    h = read_history(tmp_path / "history.csv")
+    loss = -np.diff(h["cavity_volume"]) / s.time_step
+    q = h["exit_flow_rate"][1:]
+    assert np.max(np.abs(q - loss)) < 5e-3 * np.abs(q).max()
 
 
 def test_a_killed_run_resumes_to_the_uninterrupted_history(straight, tmp_path):
@@ -245,7 +266,11 @@ def test_a_checkpoint_of_another_model_or_format_is_refused_not_misread(straight
     arrays, meta = load_checkpoint(tmp_path / "run", "3d")
     meta = {k: v for k, v in meta.items() if k not in ("format", "model")}
     save_checkpoint(tmp_path / "run", "slice", arrays, meta)
-    with pytest.raises(CheckpointError, match=r"state\.npz is a checkpoint of format 2 of a 'slice' run"):
+    from orchestrator.outputs.checkpoint import CHECKPOINT_FORMAT
+
+    with pytest.raises(
+        CheckpointError, match=rf"state\.npz is a checkpoint of format {CHECKPOINT_FORMAT} of a 'slice' run"
+    ):
         squeeze_film_run(s, tmp_path / "run", resume=True)
 
 

@@ -29,6 +29,10 @@ from orchestrator.problem.scene import load_scene
 openfoam = pytest.mark.openfoam
 
 SETTINGS = [
+    # trilinear elements: these test the coupling with OpenFOAM (6x cheaper solves); the
+    # default quadratic solid with OpenFOAM: test_fsi.py::test_the_default_quadratic_solid_*
+    "numerics.tube_element=hex1",
+    "numerics.matrix_element=hex1",
     "numerics.mesh=draft",
     "numerics.steps_per_cycle=24",
     "numerics.cycles=0.25",

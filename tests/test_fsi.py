@@ -22,6 +22,10 @@ from orchestrator.problem.scene import load_scene
 pytestmark = pytest.mark.openfoam
 
 SETTINGS = [
+    # trilinear elements: these test the coupling with OpenFOAM (6x cheaper solves); the
+    # default quadratic solid with OpenFOAM: test_fsi.py::test_the_default_quadratic_solid_*
+    "numerics.tube_element=hex1",
+    "numerics.matrix_element=hex1",
     "numerics.mesh=draft",
     "numerics.steps_per_cycle=24",
     "numerics.cycles=0.25",
@@ -54,6 +58,26 @@ def test_mass_balance_exit_flow_equals_cavity_volume_loss(reference_run):
     q = h["exit_flow_rate"][1:]
     assert np.all(q > 0)
     assert np.max(np.abs(q - loss)) < 5e-5 * q.max()
+
+
+def test_the_default_quadratic_solid_keeps_the_balances_with_openfoam(tmp_path):
+    """Default triquadratic elements (27-node hexes) on the draft cell, 6 steps: OpenFOAM's
+    face forces enter through the faces' shape functions and the fluid's work is counted on
+    the solid's nodes, so top work = strain energy + fluid work within 5e-5 (as with the
+    trilinear solid; measured 2.2e-5). The fluid follows the wall's vertices, the solid's
+    cavity is bounded by its quadratic faces: exit flow and the solid cavity's volume rate
+    agree within 5e-3 of the peak flow every step (the issue's bound; measured 3.4e-3)."""
+    s = load_scene("cases/default.toml", SETTINGS[2:])
+    assert s.numerics.tube_element == "hex2"
+    openfoam_run(s, tmp_path).run(progress=False)
+    h = read(tmp_path)
+    loss = -np.diff(h["cavity_volume"]) / np.diff(h["t"])
+    q = h["exit_flow_rate"][1:]
+    assert np.max(np.abs(q - loss)) < 5e-3 * q.max()
+    g = s.geometry
+    volume = g.cell_width * g.cell_height * g.tube_half_length / 4
+    w_top = volume * np.sum(0.5 * (h["stress_avg"][1:] + h["stress_avg"][:-1]) * np.diff(h["strain"]))
+    assert h["strain_energy"][-1] + h["fluid_work"][-1] == pytest.approx(w_top, rel=5e-5)
 
 
 def test_energy_balance_boundary_work_is_stored_or_given_to_the_fluid(reference_run):
