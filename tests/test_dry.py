@@ -20,6 +20,8 @@ def dry_run(tmp_path_factory):
             str(out),
             "--quiet",
             "--set",
+            "numerics.mesh=draft",  # the outputs and the cycle; accuracy: bench/dry_section.py
+            "--set",
             "numerics.steps_per_cycle=8",
             "--set",
             "numerics.cycles=1",

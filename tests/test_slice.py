@@ -30,7 +30,9 @@ from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.problem.mesh import build_section_meshes
 from orchestrator.problem.scene import SceneError, load_scene
 
-SLICE = ["numerics.fidelity=slice"]
+#: The slice model's mechanics with trilinear sections (4x cheaper); the default 27-node
+#: sections run in test_errors.py (the dry ramp) and test_fidelity.py.
+SLICE = ["numerics.fidelity=slice", "numerics.tube_element=hex1", "numerics.matrix_element=hex1"]
 
 
 def scene(*extra):

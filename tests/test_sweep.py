@@ -33,6 +33,9 @@ DRAFT = """
 "numerics.steps_per_cycle" = 24
 "numerics.cycles" = 0.25
 "numerics.vtu_interval" = 0
+# the sweep machinery, not the element: trilinear solids (6x cheaper)
+"numerics.tube_element" = "hex1"
+"numerics.matrix_element" = "hex1"
 """
 
 

@@ -155,8 +155,7 @@ class SolidCell:
         self.top_dofs = node_dofs(self.model.face_nodes(mesh.facets["top"]), [1])
         self.fixed_dofs = np.unique(np.concatenate(fixed + [self.top_dofs]))
         self._top_mask = np.isin(self.fixed_dofs, self.top_dofs)
-        self.quasi_static = self.scene.numerics.solid_dynamics != "dynamic"
-        if not self.quasi_static:
+        if self.scene.numerics.solid_dynamics == "dynamic":
             self.solver = DynamicSolver(self.model, self.fixed_dofs, self.newton, DynamicOptions())
         else:
             self.solver = StaticSolver(self.model, self.fixed_dofs, self.newton)
@@ -284,13 +283,8 @@ class CellSolid:
 
     def step(self, t_next: float, loads: FluidLoads) -> SolidStep:
         forces = self.nodal_forces(loads)
-        start, start_forces = self.state, self.forces
-        if self._trial is not None and self._trial[0].t == t_next and self.cell.quasi_static:
-            # A later coupling iteration of the same step: equilibrium does not depend on the
-            # path, and the last iterate's solution is much closer than the accepted state.
-            start, start_forces = self._trial
         state, info = self.cell.solve(
-            start, t_next, self._loads(forces), start_loads=self._loads(start_forces)
+            self.state, t_next, self._loads(forces), start_loads=self._loads(self.forces)
         )
         self._trial = (state, forces)
         return SolidStep(np.asarray(state.u[self.nodes]), info.total_iterations)
