@@ -267,12 +267,7 @@ def main() -> None:
         "implementation",
         "ndof",
         "nnz_Kff",
-        "kernel_tangent_s",
-        "kernel_residual_s",
-        "scatter_s",
-        "factorization_s",
-        "solve_s",
-        "newton_iteration_s",
+        *TIMES,
         "kernel_tangent_vs_old",
         "newton_iteration_vs_old",
     ]
