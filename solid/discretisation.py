@@ -27,7 +27,7 @@ import skfem
 from skfem.io.meshio import INV_HEX_MAPPING
 from skfem.quadrature import get_quadrature
 
-__all__ = ["ELEMENTS", "FACE_ELEMENTS", "HEX_FACES", "Discretisation", "FaceRule", "face_rule"]
+__all__ = ["ELEMENTS", "FACE_ELEMENTS", "HEX_FACES", "Discretisation", "FaceRule", "face_rule", "match_faces"]
 
 #: Element family name -> (scikit-fem hexahedral element, its face trace element, quadrature order).
 ELEMENTS: dict[str, tuple[type, type, int]] = {
@@ -42,11 +42,21 @@ FACE_ELEMENTS = {4: "hex1", 8: "hexs2", 9: "hex2"}
 #: normal points outward.
 HEX_FACES = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
 _VTK_TO_SKFEM = np.asarray(INV_HEX_MAPPING[:8])  # skfem local vertex s is VTK local vertex _VTK_TO_SKFEM[s]
-#: Corners of the unit square in face order, and of the unit cube in VTK order.
-_QUAD_CORNERS = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-_VTK_CORNERS = np.array(
-    [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], dtype=float
-)
+
+
+def match_faces(hexes: np.ndarray, quads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Owning element and local face (0..5, :data:`HEX_FACES`) of each boundary quad (K, 4) of
+    vertex ids (any order and orientation) among the faces of ``hexes`` (M, 8)."""
+    quads = np.asarray(quads, dtype=np.int64)
+    if quads.ndim != 2 or quads.shape[1] != 4:
+        raise ValueError(f"facets must be (K, 4) node ids, got {quads.shape}")
+    faces = np.asarray(hexes)[:, HEX_FACES].reshape(-1, 4)  # (6M, 4) outward-ordered
+    lookup = {tuple(k): i for i, k in enumerate(np.sort(faces, axis=1).tolist())}
+    try:
+        idx = np.array([lookup[tuple(k)] for k in np.sort(quads, axis=1).tolist()], dtype=np.int64)
+    except KeyError as exc:
+        raise ValueError(f"facet with nodes {exc.args[0]} is not a face of any hex") from None
+    return idx // 6, idx % 6
 
 
 def _check_element(element: str) -> None:

@@ -13,24 +13,10 @@ from typing import Literal
 
 import numpy as np
 
-from .discretisation import HEX_FACES, FaceRule, face_rule
+from .discretisation import FaceRule, face_rule, match_faces
 from .model import SolidModel
 
-__all__ = ["FacetSet", "DeadTraction", "FollowerPressure", "Loads", "facet_nodal_values", "match_faces"]
-
-
-def match_faces(model: SolidModel, quads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Owning element and local face (0..5) of each boundary quad (K, 4) of mesh vertex ids."""
-    quads = np.asarray(quads, dtype=np.int64)
-    if quads.ndim != 2 or quads.shape[1] != 4:
-        raise ValueError(f"facets must be (K, 4) node ids, got {quads.shape}")
-    faces = model.hexes[:, HEX_FACES].reshape(-1, 4)  # (6M, 4) outward-ordered
-    lookup = {tuple(k): i for i, k in enumerate(np.sort(faces, axis=1).tolist())}
-    try:
-        idx = np.array([lookup[tuple(k)] for k in np.sort(quads, axis=1).tolist()], dtype=np.int64)
-    except KeyError as exc:
-        raise ValueError(f"facet with nodes {exc.args[0]} is not a face of any hex") from None
-    return idx // 6, idx % 6
+__all__ = ["FacetSet", "DeadTraction", "FollowerPressure", "Loads", "facet_nodal_values"]
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -60,7 +46,7 @@ class FacetSet:
     @classmethod
     def from_quads(cls, model: SolidModel, quads: np.ndarray) -> FacetSet:
         """Match (K, 4) vertex-id quads (any order/orientation) to faces of the model's hexes."""
-        element, face = match_faces(model, quads)
+        element, face = match_faces(model.hexes, quads)
         nodes = model.disc.face_nodes(element, face)
         rule = face_rule(nodes.shape[1])
         dA = np.linalg.norm(_area_vectors(rule, model.points[nodes]), axis=2)

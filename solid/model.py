@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .discretisation import Discretisation
+from .discretisation import Discretisation, match_faces
 from .geometry import hex_jacobians
 from .materials import (
     VOIGT_I,
@@ -202,9 +202,7 @@ class SolidModel:
     # ------------------------------------------------------------------ queries
     def face_nodes(self, quads: np.ndarray) -> np.ndarray:
         """Every node (sorted, unique) on the boundary faces whose vertices are ``quads`` (K, 4)."""
-        from .loads import match_faces  # loads imports this module
-
-        elements, faces = match_faces(self, quads)
+        elements, faces = match_faces(self.hexes, quads)
         return np.unique(self.disc.face_nodes(elements, faces))
 
     def vertex_values(self, values: np.ndarray) -> np.ndarray:
