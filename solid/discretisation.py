@@ -6,7 +6,9 @@ element, and hands the kernel plain arrays: per element the shape-function value
 gradients at the quadrature points, the quadrature weights times the Jacobian
 determinant, and the element's nodes. A *node* is a scalar dof of the basis (scikit-fem
 numbers the mesh vertices first, so node ``i < n_vertices`` is mesh point ``i``; then
-edge, face and interior nodes); the solid's vector dofs are ``3 * node + component``.
+edge, face and interior nodes); the solid's vector dofs are ``3 * node + component``. A
+higher-order node that coincides with a mesh point no element uses is that point: a mesh
+can carry its quadratic elements' mid-nodes as points (the cell's odd z layers).
 
 Element families (one per mesh, :data:`ELEMENTS`):
 
@@ -24,10 +26,21 @@ from dataclasses import dataclass
 
 import numpy as np
 import skfem
+from scipy.spatial import cKDTree
 from skfem.io.meshio import INV_HEX_MAPPING
 from skfem.quadrature import get_quadrature
 
-__all__ = ["ELEMENTS", "FACE_ELEMENTS", "HEX_FACES", "Discretisation", "FaceRule", "face_rule", "match_faces"]
+__all__ = [
+    "ELEMENTS",
+    "FACE_ELEMENTS",
+    "FACE_NODE_COORDINATES",
+    "HEX_FACES",
+    "Discretisation",
+    "FaceRule",
+    "face_rule",
+    "face_shape_functions",
+    "match_faces",
+]
 
 #: Element family name -> (scikit-fem hexahedral element, its face trace element, quadrature order).
 ELEMENTS: dict[str, tuple[type, type, int]] = {
@@ -59,6 +72,30 @@ def match_faces(hexes: np.ndarray, quads: np.ndarray) -> tuple[np.ndarray, np.nd
     return idx // 6, idx % 6
 
 
+def _merge_unused_vertices(
+    points: np.ndarray, hexes: np.ndarray, nodes: np.ndarray, n_nodal: int
+) -> np.ndarray:
+    """Node id of each scikit-fem dof (``nodes`` their positions, the first ``n_nodal`` the
+    vertices'). A higher-order node that sits on a mesh point no element uses takes that
+    point's id (a mesh may carry its quadratic elements' mid-nodes as points, e.g. to share
+    them with another mesh); the other higher-order nodes then follow all mesh points in order.
+    Without such nodes the numbering is scikit-fem's."""
+    n_vertices = len(points)
+    node_of = np.arange(len(nodes), dtype=np.int64)
+    unused = np.setdiff1d(np.arange(n_vertices), np.asarray(hexes).ravel())
+    extra = np.arange(n_nodal, len(nodes))
+    if len(unused) == 0 or len(extra) == 0:
+        return node_of
+    scale = np.ptp(points, axis=0).max()
+    dist, hit = cKDTree(points[unused]).query(nodes[extra], distance_upper_bound=1e-9 * scale)
+    found = np.isfinite(dist)
+    if not found.any():
+        return node_of
+    node_of[extra[found]] = unused[hit[found]]
+    node_of[extra[~found]] = n_vertices + np.arange(np.count_nonzero(~found))
+    return node_of
+
+
 def _check_element(element: str) -> None:
     if element not in ELEMENTS:
         raise ValueError(f"element = {element!r} is not one of {', '.join(ELEMENTS)}")
@@ -74,29 +111,45 @@ class FaceRule:
     Attributes
     ----------
     N : (g, n) values; dN : (g, n, 2) derivatives in the unit square's coordinates;
-    w : (g,) weights (they sum to 1, the unit square's area).
+    w : (g,) weights (they sum to 1, the unit square's area); X : (g, 2) the points.
     """
 
     N: np.ndarray
     dN: np.ndarray
     w: np.ndarray
+    X: np.ndarray
 
     @property
     def n_nodes(self) -> int:
         return self.N.shape[1]
 
 
-def face_rule(n_nodes: int) -> FaceRule:
-    """The :class:`FaceRule` of the face with ``n_nodes`` (4, 8 or 9) nodes."""
+#: Unit-square coordinates of the face nodes in :class:`FaceRule` order (the first 4, 8 or 9).
+FACE_NODE_COORDINATES = np.asarray(skfem.ElementQuad2().doflocs, dtype=float)
+
+
+def _face_element(n_nodes: int):
     if n_nodes not in FACE_ELEMENTS:
         raise ValueError(f"faces have 4, 8 or 9 nodes, not {n_nodes}")
     _, face_element, order = ELEMENTS[FACE_ELEMENTS[n_nodes]]
-    el = face_element()
-    X, w = get_quadrature(el.refdom, order)
-    values = [el.lbasis(X, i) for i in range(n_nodes)]
+    return face_element(), order
+
+
+def face_shape_functions(n_nodes: int, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Values (P, n) and unit-square derivatives (P, n, 2) of the shape functions of the face
+    with ``n_nodes`` nodes at the points ``X`` (P, 2) of the unit square."""
+    el, _ = _face_element(n_nodes)
+    values = [el.lbasis(np.asarray(X, dtype=float).T, i) for i in range(n_nodes)]
     N = np.stack([v[0] for v in values], axis=1)
     dN = np.stack([v[1] for v in values], axis=1).transpose(2, 1, 0)
-    return FaceRule(N, dN, w)
+    return N, dN
+
+
+def face_rule(n_nodes: int) -> FaceRule:
+    """The :class:`FaceRule` of the face with ``n_nodes`` (4, 8 or 9) nodes."""
+    el, order = _face_element(n_nodes)
+    X, w = get_quadrature(el.refdom, order)
+    return FaceRule(*face_shape_functions(n_nodes, X.T), w, np.ascontiguousarray(X.T))
 
 
 class Discretisation:
@@ -141,13 +194,19 @@ class Discretisation:
         el = hex_element()
         self.basis = skfem.Basis(self.mesh, el, intorder=order)
         b = self.basis
+        points = np.asarray(points, dtype=float)
         self.n_vertices = len(points)
-        self.n_nodes = b.N
-        self.nodes = np.array(b.doflocs.T)
+        nodes = np.array(b.doflocs.T)
         # the vertices no element uses have no doflocs (and those after the last used one no node)
+        k = min(self.mesh.nvertices, self.n_vertices)
+        nodes[:k] = points[:k]
+        node_of = _merge_unused_vertices(points, hexes, nodes, self.mesh.nvertices)
+        self.n_nodes = int(node_of.max()) + 1
+        self.nodes = np.empty((self.n_nodes, 3))
+        self.nodes[node_of] = nodes
         k = min(self.n_nodes, self.n_vertices)
-        self.nodes[:k] = np.asarray(points, dtype=float)[:k]
-        self.element_nodes = np.ascontiguousarray(b.element_dofs.T, dtype=np.int64)
+        self.nodes[:k] = points[:k]
+        self.element_nodes = np.ascontiguousarray(node_of[b.element_dofs.T], dtype=np.int64)
         self.dN = np.ascontiguousarray(
             np.stack([phi[0].grad for phi in b.basis], axis=0).transpose(2, 3, 0, 1)
         )
@@ -165,7 +224,7 @@ class Discretisation:
         corner_of_vtk[_VTK_TO_SKFEM] = np.arange(8)
         nf = {8: 4, 20: 8, 27: 9}[len(ref)]
         out = np.empty((6, nf), dtype=np.int64)
-        quad_nodes = skfem.ElementQuad2().doflocs[:nf]  # face node positions on the unit square
+        quad_nodes = FACE_NODE_COORDINATES[:nf]  # face node positions on the unit square
         for f, face in enumerate(HEX_FACES):
             corners = ref[corner_of_vtk[face]]  # (4, 3) reference coordinates of the face corners
             # bilinear map of the unit square onto this reference face

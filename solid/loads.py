@@ -13,7 +13,7 @@ from typing import Literal
 
 import numpy as np
 
-from .discretisation import FaceRule, face_rule, match_faces
+from .discretisation import FaceRule, face_rule, face_shape_functions, match_faces
 from .model import SolidModel
 
 __all__ = ["FacetSet", "DeadTraction", "FollowerPressure", "Loads", "facet_nodal_values"]
@@ -69,6 +69,25 @@ class FacetSet:
     def areas(self, points: np.ndarray) -> np.ndarray:
         """Facet areas (K,), m^2."""
         return np.linalg.norm(self.area_vectors(points), axis=2).sum(axis=1)
+
+    def part_shares(self, points: np.ndarray, facet: np.ndarray, corners: np.ndarray) -> np.ndarray:
+        """Shares ``int_part N_a dA / int_part dA`` (P, nf) of each facet node in a part of a facet.
+
+        Part ``p`` is the rectangle of facet ``facet[p]``'s unit square spanned by the points
+        ``corners[p]`` (m, 2) (e.g. the half of the face that a finer mesh's face covers). A
+        force of uniform traction over the part, spread by these shares, keeps its resultant
+        and its moment exactly (the face's shape functions reproduce its geometry).
+        """
+        facet = np.asarray(facet)
+        st = np.asarray(corners, dtype=float)
+        lo, span = st.min(axis=1), np.ptp(st, axis=1)  # (P, 2)
+        g = self.rule.w
+        X = lo[:, None, :] + span[:, None, :] * self.rule.X[None]  # (P, g, 2)
+        N, dN = face_shape_functions(self.rule.n_nodes, X.reshape(-1, 2))
+        N, dN = N.reshape(len(facet), len(g), -1), dN.reshape(len(facet), len(g), -1, 2)
+        t = np.einsum("pgad,pai->pgdi", dN, points[self.nodes[facet]])
+        dA = np.linalg.norm(np.cross(t[:, :, 0], t[:, :, 1]), axis=2) * g * span.prod(axis=1)[:, None]
+        return np.einsum("pg,pga->pa", dA, N) / dA.sum(axis=1)[:, None]
 
 
 def _tangents(rule: FaceRule, X: np.ndarray) -> np.ndarray:

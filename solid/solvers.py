@@ -283,6 +283,7 @@ class _Engine:
                 break
             if s.ff is None and not (modified and self.lin.factorized and self._factor_tag == tag):
                 s = system(u, True)
+            moved_from_fresh = s.ff is not None and bool(np.any(dD))
             if s.ff is not None:
                 self._factorize(s, tag, info)
             rhs = -s.r[free]
@@ -318,7 +319,13 @@ class _Engine:
             u = u + alpha * du
             step = alpha * float(np.linalg.norm(du))
             s = accepted
-            if modified and s.ff is None and res > 0:
+            if modified and moved_from_fresh:
+                # The tangent at the start served the prescribed step; one at its end serves
+                # the rest of the solve (and the later ones under the same tag) much better.
+                s = system(u, True)
+            # The step that moves the prescribed dofs changes the problem, so its residual says
+            # nothing about the stale tangent: judge the contraction from the next step on.
+            elif modified and s.ff is None and res > 0 and not np.any(dD):
                 rt = float(np.linalg.norm(s.r[free]))
                 if rt > o.refactor_ratio * res:
                     s = system(u, True)  # poor contraction: fresh tangent next iteration
@@ -356,6 +363,7 @@ class StaticSolver:
         *,
         start_loads: Loads | None = None,
         t: float | None = None,
+        factor_tag: object = "static",
     ) -> tuple[SolidState, SolveInfo]:
         """Equilibrium under ``loads`` with ``u[fixed_dofs] = fixed_values`` (m).
 
@@ -363,8 +371,11 @@ class StaticSolver:
         ``start_loads`` (the loads ``state`` is in equilibrium with; default none)
         to the targets. If a new time ``t`` (s) is given, ``v`` and ``a`` are set by backward
         differences over ``t - state.t`` (wall velocity for the fluid in a quasi-static
-        sequence); otherwise they are kept. On failure the increment is halved up to ``max_cuts``
-        times; a failed solve returns the last converged state with
+        sequence); otherwise they are kept. Modified Newton reuses a stored factorization only
+        from a solve with the same ``factor_tag`` (e.g. the start time of a step: the step's
+        later solves reuse it, the next step factors a fresh tangent, so a run resumed at a
+        step repeats the straight run's solves). On failure the increment is halved up to
+        ``max_cuts`` times; a failed solve returns the last converged state with
         ``info.converged = False`` and ``info.load_factor < 1``.
         """
         t_start = time.perf_counter()
@@ -384,7 +395,7 @@ class StaticSolver:
             def system(uu: np.ndarray, tangent: bool, combo=combo) -> _Sys:
                 return _Sys(*eng.assemble(uu, combo, tangent, info))
 
-            ok, u_new = eng.newton(u, uD0 + s_to * (uD1 - uD0), system, info, tag="static")
+            ok, u_new = eng.newton(u, uD0 + s_to * (uD1 - uD0), system, info, tag=factor_tag)
             info.increments += 1
             if ok:
                 u, done = u_new, s_to

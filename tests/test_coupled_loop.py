@@ -75,28 +75,48 @@ def test_the_default_quadratic_solid_keeps_mass_and_energy_balanced(tmp_path):
     """The same run with the default triquadratic elements (27-node hexes): the fluid's face
     forces enter through the faces' own shape functions and its work is counted on the
     solid's nodes, so the energy balance stays within 5e-5 (measured 1.1e-5). The fluid sees
-    the wall only at the mesh vertices, the solid's cavity is bounded by its curved
-    quadratic faces: outflow and the solid cavity's volume rate differ by at most 5e-3 of
-    the largest outflow (measured 3.9e-3 at 9 steps; the issue's bound is 5e-3 of peak)."""
+    the wall only at the solid's vertices and mid-nodes along z, the solid's cavity is
+    bounded by its faces curved in the section: outflow and the solid cavity's volume rate
+    differ by at most 1.2e-2 of the largest outflow on the draft cell (measured 1.02e-2: its
+    side-wall cells, graded towards the corner, are long at y = 0, where the wall bends
+    most; the coarse default meets the issue's 5e-3, slow test below)."""
     s = load_scene(ROOT / "cases" / "default.toml", BASE[:3] + ["numerics.cycles=1.5"])
     assert s.numerics.tube_element == s.numerics.matrix_element == "hex2"
     result = squeeze_film_run(s, tmp_path).run(progress=False)
     assert result.summary["status"] == "finished"
     assert abs(result.summary["energy_balance_error"]) < 5e-5
-    h = read_history(tmp_path / "history.csv")
+    assert _mass_balance(s, tmp_path) < 1.2e-2
+
+
+def _mass_balance(s, out: Path) -> float:
+    """Largest |exit flow - the solid cavity's volume loss rate| / the largest exit flow."""
+    h = read_history(out / "history.csv")
     loss = -np.diff(h["cavity_volume"]) / s.time_step
     q = h["exit_flow_rate"][1:]
-    assert np.max(np.abs(q - loss)) < 5e-3 * np.abs(q).max()
+    return float(np.max(np.abs(q - loss)) / np.abs(q).max())
+
+
+@pytest.mark.slow
+def test_the_default_coarse_cell_keeps_the_mass_balance_within_half_a_percent(tmp_path):
+    """The default elements on the default (coarse) cell, the first half cycle at 6 steps per
+    cycle (the peak flow): outflow and the solid cavity's volume rate agree within 5e-3 of
+    the peak (the issue's bound; measured 3.6e-3, 90 s)."""
+    s = load_scene(
+        ROOT / "cases" / "default.toml",
+        ["numerics.vtu_interval=0", "numerics.steps_per_cycle=6", "numerics.cycles=0.5"],
+    )
+    assert s.numerics.mesh == "coarse" and s.numerics.tube_element == "hex2"
+    assert squeeze_film_run(s, tmp_path).run(progress=False).summary["status"] == "finished"
+    assert _mass_balance(s, tmp_path) < 5e-3
 
 
 def test_a_killed_run_resumes_to_the_uninterrupted_history(straight, tmp_path):
     """kill -9 mid-run (checked: the process died of the signal with some, not all, steps
     on disk), then --resume: the history equals the straight run's with the same coupling
     iterations per step (the checkpoint holds the solid state, the fluid's accepted volume,
-    the predictor's history and the IQN-ILS columns). Only the solid's modified Newton
-    differs: the resumed run factors a fresh tangent where the straight run reused an
-    older one, so the steps agree to the Newton tolerance, measured 1.2e-8 relative in
-    the top stress: checked to 1e-7."""
+    the predictor's history and the IQN-ILS columns; the solid's modified Newton reuses a
+    factorization only within a step, so the resumed steps repeat the straight run's
+    solves): equal to 1e-13 relative (round-off)."""
     s, ref, _ = straight
     code = (
         "import sys; from orchestrator.problem.scene import load_scene; "
@@ -125,8 +145,8 @@ def test_a_killed_run_resumes_to_the_uninterrupted_history(straight, tmp_path):
     assert b["step"].tolist() == a["step"].tolist()
     assert b["coupling_iterations"].tolist() == a["coupling_iterations"].tolist()
     for key in ("stress_avg", "p_center", "cavity_volume", "fluid_work"):
-        np.testing.assert_allclose(b[key], a[key], rtol=1e-7, atol=0)
-    assert result.summary["efficiency"] == pytest.approx(straight[2].summary["efficiency"], rel=1e-7)
+        np.testing.assert_allclose(b[key], a[key], rtol=1e-13, atol=0)
+    assert result.summary["efficiency"] == pytest.approx(straight[2].summary["efficiency"], rel=1e-13)
 
 
 def test_a_fluid_failing_on_the_predictor_stops_as_fluid_failed(tmp_path):

@@ -2,9 +2,9 @@
 amplitude; participant failures are run failures; sweeps have their own errors.
 
 Reference figures (default geometry and 27-node elements, measured): the dry cross-section's
-side walls reach 95 % closure at A/H = -0.02530 (draft mesh), -0.02544 (coarse), -0.02572
-(medium); at A/H = -0.0125 the closure is 0.4476 (coarse; its extrapolated mesh limit is
-0.4406, bench/dry_section.py).
+side walls reach 95 % closure at A/H = -0.02547 (draft mesh), -0.02571 (coarse), -0.02584
+(medium); at A/H = -0.0125 the closure is 0.4437 (coarse; its extrapolated mesh limit is
+0.4403, bench/dry_section.py).
 """
 
 import json
@@ -32,17 +32,17 @@ def scene(*overrides):
 
 # ------------------------------------------------------------------ the feasibility check
 def test_default_scene_and_the_reference_range_pass():
-    """The default scene (A/H = -0.0125, coarse) passes with closure 0.4476 at its peak
+    """The default scene (A/H = -0.0125, coarse) passes with closure 0.4437 at its peak
     (the measured value, 4 digits); |A/H| = 0.015, the reference study's largest, passes."""
     ramp = FeasibilityCheck().check(scene())
     assert ramp.kind == "" and ramp.reached_ratio == -0.0125
-    assert ramp.closure == pytest.approx(0.4476, abs=5e-5)
+    assert ramp.closure == pytest.approx(0.4437, abs=5e-5)
     assert FeasibilityCheck().check(scene("loading.amplitude_ratio=-0.015")).closure < CLOSURE_LIMIT
 
 
 def test_amplitude_past_closure_is_refused_naming_where_the_section_closes():
     """A/H = -0.4 (accepted by the key's range) is refused: the message names the key, its
-    value and the A/H at which the dry section closes to 95 % (coarse: -0.02544)."""
+    value and the A/H at which the dry section closes to 95 % (coarse: -0.02571)."""
     with pytest.raises(InfeasibleScene) as err:
         FeasibilityCheck().check(scene("loading.amplitude_ratio=-0.4"))
     assert isinstance(err.value, SceneError) and err.value.kind == "closed"
@@ -50,7 +50,7 @@ def test_amplitude_past_closure_is_refused_naming_where_the_section_closes():
     assert "\n" not in text
     assert "loading.amplitude_ratio = -0.4" in text
     assert f"95 % at A/H = {err.value.limit_ratio:.4g}" in text
-    assert err.value.limit_ratio == pytest.approx(-0.02544, abs=1e-5)
+    assert err.value.limit_ratio == pytest.approx(-0.02571, abs=1e-5)
 
 
 def test_named_amplitude_agrees_with_a_ramp_five_times_finer(monkeypatch):
@@ -139,7 +139,7 @@ def test_run_scene_refuses_an_infeasible_scene_before_any_model_runs(tmp_path, f
     """At every fidelity, A/H = -0.4 is an InfeasibleScene from run_scene, and the run
     directory is not even created."""
     s = scene("numerics.mesh=draft", "loading.amplitude_ratio=-0.4", f"numerics.fidelity={fidelity}")
-    with pytest.raises(InfeasibleScene, match=r"A/H = -0\.0253"):
+    with pytest.raises(InfeasibleScene, match=r"A/H = -0\.02547"):
         run_scene(s, tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
 
@@ -158,7 +158,7 @@ def test_a_sweep_with_an_infeasible_point_is_refused_naming_it(tmp_path):
     assert text.startswith(
         "point p0001 (loading.amplitude_ratio=-0.03): loading.amplitude_ratio = -0.03: the dry cross-section"
     )
-    assert "A/H = -0.0253" in text and "(1 more points likewise)" in text
+    assert "A/H = -0.02547" in text and "(1 more points likewise)" in text
 
 
 # ------------------------------------------------------------------ error classes

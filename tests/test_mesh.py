@@ -18,6 +18,7 @@ from orchestrator.problem.mesh import (
     TUBE,
     build_meshes,
     graded_layers,
+    paired_layers,
     plot_cross_section,
     write_vtu,
 )
@@ -30,7 +31,7 @@ ACCURATE = ("coarse", "medium", "fine")
 CASES = [(shape, level) for shape in CAVITY_SHAPES for level in ACCURATE]
 
 #: Documented solid hex ranges per level (the coarse dry cell must run in under a minute).
-SOLID_HEX_RANGE = {"coarse": (1500, 2500), "medium": (10_000, 20_000), "fine": (40_000, 60_000)}
+SOLID_HEX_RANGE = {"coarse": (2500, 3500), "medium": (20_000, 30_000), "fine": (70_000, 90_000)}
 #: Meshed / requested volume fraction, curved shapes (chords of the curved walls).
 FRACTION_TOL = {"coarse": 1e-2, "medium": 5e-3, "fine": 2.5e-3}
 
@@ -159,8 +160,8 @@ def test_interface_matching(shape, level):
 @pytest.mark.parametrize("level", ACCURATE)
 def test_level_table(level):
     """Hex counts per level within the documented ranges and equal to the table's formulas;
-    >= 4 fluid cells across the half gap at y = 0 (more at finer levels); >= 4 Q1 elements
-    through the tube wall at medium / fine (2 at coarse)."""
+    >= 4 fluid cells across the half gap at y = 0 (more at finer levels); >= 4 elements
+    through the tube wall."""
     m = meshes("slot", level)
     lv = LEVELS[level]
     lo, hi = SOLID_HEX_RANGE[level]
@@ -174,7 +175,7 @@ def test_level_table(level):
     x_bottom = m.solid.points[tube_bottom, 0]
     in_tube = x_bottom < m.section.tube_outer_half_width - 1e-12
     assert in_tube.sum() == lv.tube * lv.z
-    assert lv.tube >= (2 if level == "coarse" else 4)
+    assert lv.tube >= 4
 
 
 def test_z_grading():
@@ -187,6 +188,41 @@ def test_z_grading():
     assert np.allclose(np.diff(graded_layers(8, 1.0, 1.0)), 1 / 8, rtol=1e-12)
     m = build_meshes(GeometryConfig(), "coarse", z_grading=2.0)
     assert np.diff(m.z)[0] / np.diff(m.z)[-1] == pytest.approx(2.0, rel=1e-12)
+
+
+def test_paired_layers_put_a_layer_at_the_midpoint_of_every_pair():
+    """The even layers are graded_layers of half as many, the odd ones their midpoints
+    (bitwise), so a quadratic element over two layers has its mid-nodes on the odd one."""
+    z = paired_layers(12, 10e-3, 4.0)
+    assert np.array_equal(z[::2], graded_layers(6, 10e-3, 4.0))
+    assert np.array_equal(z[1::2], 0.5 * (z[:-2:2] + z[2::2]))
+    with pytest.raises(ValueError, match="even"):
+        paired_layers(7, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("shape", CAVITY_SHAPES)
+def test_solid_hexes_over_two_layers_keep_the_fluid_mesh_and_its_wall(shape):
+    """solid_z_step=2 (quadratic elements): the fluid mesh and the solid's points are those of
+    solid_z_step=1, the solid has half the hexes and its odd layers' points are no hex's
+    vertex (they are mid-nodes); each fluid wall face is the half of its solid face on its
+    layer: two of its corners are the solid face's, and their vector areas add up to the
+    solid face's (to 1e-18 m^2, round-off)."""
+    m1, m2 = meshes(shape, "coarse"), build_meshes(config(shape), "coarse", solid_z_step=2)
+    assert np.array_equal(m2.fluid.points, m1.fluid.points) and np.array_equal(m2.fluid.cells, m1.fluid.cells)
+    assert np.array_equal(m2.solid.points, m1.solid.points)
+    assert 2 * len(m2.solid.hexes) == len(m1.solid.hexes)
+    odd = np.isin(m2.solid.points[:, 2], m2.z[1::2])
+    assert odd.any() and not np.isin(np.flatnonzero(odd), m2.solid.hexes).any()
+    assert np.array_equal(m2.fluid.points[m2.fluid_wall_nodes], m2.solid.points[m2.solid_interface_nodes])
+    parent = m2.solid.facets["interface"][m2.wall_face_map]
+    shared = (m2.wall_quads[:, :, None] == parent[:, None, :]).any(axis=2).sum(axis=1)
+    assert np.all(shared == 2)
+    halves = np.zeros((len(m2.solid.facets["interface"]), 3))
+    np.add.at(halves, m2.wall_face_map, area_vectors(m2.solid.points, m2.wall_quads))
+    whole = area_vectors(m2.solid.points, m2.solid.facets["interface"])
+    assert np.allclose(halves, whole, rtol=0, atol=1e-18)
+    with pytest.raises(ValueError, match="solid_z_step"):
+        build_meshes(config(shape), "draft", solid_z_step=3)
 
 
 def test_infeasible_and_unknown_level():
@@ -266,7 +302,9 @@ def test_poiseuille_resolution(level):
 @pytest.mark.parametrize("shape, level", CASES)
 def test_cross_section_quality(shape, level):
     """Cross-section quads stay well shaped: every corner angle within 35..145 degrees and the
-    longest / shortest edge ratio below 20 (the slender cavity cells are the longest)."""
+    longest / shortest edge ratio below 35 (the slender cavity cells next to the wall, graded
+    towards the cavity corner, are the longest: 30.2 / 32.0 / 32.7 in the rounded slot at
+    coarse / medium / fine, the limit of one refinement family)."""
     plane = meshes(shape, level).plane
     x = plane.points[plane.quads]
     edge = np.roll(x, -1, axis=1) - x
@@ -275,7 +313,7 @@ def test_cross_section_quality(shape, level):
     cos = (edge * before).sum(axis=2) / (length * np.roll(length, 1, axis=1))
     angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
     assert 35.0 < angle.min() and angle.max() < 145.0
-    assert (length.max(axis=1) / length.min(axis=1)).max() < 20.0
+    assert (length.max(axis=1) / length.min(axis=1)).max() < 35.0
 
 
 def test_draft_level_is_a_valid_matching_mesh():

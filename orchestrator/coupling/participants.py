@@ -68,9 +68,9 @@ class FluidLoads:
         Nodal forces of the fluid on the solid's interface nodes (N), in the solid's
         interface node order.
     face_forces : (K, 3) or None
-        The same forces per interface face before they were shared out to the face's
-        corners (N), in the order of the solid mesh's ``interface`` facets: a solid with
-        higher-order faces distributes them with its own shape functions.
+        The same forces per fluid wall face before they were shared out to the face's
+        corners (N), in the order of the fluid's wall faces (``CellMeshes.wall_quads``): a
+        solid with higher-order faces distributes them with its own shape functions.
     centre_pressure : float
         Fluid pressure at the tube centre z = 0 (Pa).
     exit_velocity : float

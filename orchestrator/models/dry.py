@@ -15,7 +15,7 @@ from orchestrator.models.solid_cell import SolidCell
 from orchestrator.outputs.history import History
 from orchestrator.outputs.layout import HISTORY_FILE, SCENE_FILE, SOLID_SERIES
 from orchestrator.outputs.vtk_series import VtuSeries
-from orchestrator.problem.mesh import build_meshes
+from orchestrator.problem.mesh import scene_meshes
 from orchestrator.problem.scene import Scene, write_scene
 
 log = logging.getLogger(__name__)
@@ -52,7 +52,7 @@ def run_dry_cell(scene: Scene, out: str | Path, progress: bool = True) -> DryRes
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_scene(scene, out / SCENE_FILE)
-    meshes = build_meshes(scene.geometry, scene.numerics.mesh)
+    meshes = scene_meshes(scene)
     cell = SolidCell(scene, meshes)
     history = History(out / HISTORY_FILE, DRY_COLUMNS)
     mesh = meshes.solid

@@ -68,8 +68,8 @@ class FoamFluid:
         #: fluid wall point (runner order) -> position in the solid interface node list
         self.wall_to_iface = np.array([pos[int(p)] for p in runner.wall_point_ids])
         self.n_interface = len(meshes.solid_interface_nodes)
-        #: runner wall face -> solid interface facet (matched by their nodes)
-        self.wall_to_facet = _facet_map(runner.case.wall_faces, meshes)
+        #: runner wall face -> position in the cell's wall faces (matched by their nodes)
+        self.wall_to_face = _wall_face_map(runner.case.wall_faces, meshes)
         self.logs = runner.case_dir / "logs"
 
     @classmethod
@@ -91,8 +91,8 @@ class FoamFluid:
             raise FluidFailed(str(exc), exc.log_path) from exc
         forces = np.zeros((self.n_interface, 3))
         forces[self.wall_to_iface] = result.point_force
-        face_forces = np.zeros((len(self.wall_to_facet), 3))
-        face_forces[self.wall_to_facet] = result.face_traction * result.face_areas[:, None]
+        face_forces = np.zeros((len(self.wall_to_face), 3))
+        face_forces[self.wall_to_face] = result.face_traction * result.face_areas[:, None]
         return FluidLoads(
             forces,
             result.centre_pressure,
@@ -112,9 +112,7 @@ class FoamFluid:
         self.runner.resume(token["time_name"], step)
 
 
-def _facet_map(wall_faces: np.ndarray, meshes: CellMeshes) -> np.ndarray:
-    """Position in the solid's ``interface`` facets of each fluid wall face (fluid point ids)."""
-    solid_of = np.full(len(meshes.fluid.points), -1)
-    solid_of[meshes.fluid_wall_nodes] = meshes.solid_interface_nodes
-    lookup = {tuple(f): k for k, f in enumerate(np.sort(meshes.solid.facets["interface"], axis=1).tolist())}
-    return np.array([lookup[tuple(f)] for f in np.sort(solid_of[np.asarray(wall_faces)], axis=1).tolist()])
+def _wall_face_map(wall_faces: np.ndarray, meshes: CellMeshes) -> np.ndarray:
+    """Position in ``meshes.fluid.patches["wall"]`` of each of the runner's wall faces (fluid point ids)."""
+    lookup = {tuple(f): k for k, f in enumerate(np.sort(meshes.fluid.patches["wall"], axis=1).tolist())}
+    return np.array([lookup[tuple(f)] for f in np.sort(np.asarray(wall_faces), axis=1).tolist()])

@@ -82,7 +82,7 @@ from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint
 from orchestrator.outputs.history import History
 from orchestrator.outputs.layout import FLUID_DIR, HISTORY_FILE, SCENE_FILE, SOLID_SERIES, checkpoint_path
 from orchestrator.outputs.vtk_series import VtuSeries
-from orchestrator.problem.mesh import build_meshes
+from orchestrator.problem.mesh import scene_meshes
 from orchestrator.problem.scene import Scene, write_scene
 
 log = logging.getLogger(__name__)
@@ -355,7 +355,7 @@ def openfoam_run(
     as written (so edits to ``fluid/system/*`` count) unless ``scene.toml`` is newer.
     """
     out = Path(out)
-    meshes = build_meshes(scene.geometry, scene.numerics.mesh)
+    meshes = scene_meshes(scene)
     solid = CellSolid(SolidCell(scene, meshes))
     case_dir = out / FLUID_DIR
     resuming = resume and checkpoint_path(out).exists()
@@ -393,7 +393,7 @@ def write_case_dir(scene: Scene, out: str | Path) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_scene(scene, out / SCENE_FILE)
-    meshes = build_meshes(scene.geometry, scene.numerics.mesh)
+    meshes = scene_meshes(scene)
     write_case(out / FLUID_DIR, fluid_hexmesh(meshes), fluid_config(scene), overwrite=True)
     write_vtu(meshes.solid, out / "solid_mesh.vtu")
     write_vtu(meshes.fluid, out / "fluid_mesh.vtu")

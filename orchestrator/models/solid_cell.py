@@ -49,6 +49,7 @@ from solid import (
     reaction_force,
     strain_energy,
 )
+from solid.discretisation import FACE_NODE_COORDINATES
 
 #: (facet set, displacement component) pairs held at zero.
 ZERO_DISPLACEMENT = (("bottom", 1), ("symmetry_x", 0), ("outer", 0), ("symmetry_z", 2), ("exit", 2))
@@ -71,7 +72,7 @@ def solid_model(scene: Scene, mesh: SolidMesh) -> SolidModel:
 def _side_wall_probe(meshes: CellMeshes, z_target: float) -> int:
     """Interface node on the cavity side wall at half wall height (y = 0), nearest z_target."""
     pts = meshes.solid.points
-    iface = meshes.solid.nodes("interface")
+    iface = meshes.solid_interface_nodes
     on_plane = iface[np.isclose(pts[iface, 1], 0.0, atol=1e-12)]
     # At y = 0 the interface runs only along the side wall: its largest x is the wall.
     x_wall = pts[on_plane, 0].max()
@@ -192,7 +193,10 @@ class SolidCell:
             new, info = self.solver.step(state, t - state.t, values, loads, start_loads=start_loads)
             new = new.replace(t=t)
         else:
-            new, info = self.solver.solve(state, values, loads, start_loads=start_loads, t=t)
+            # A factorization is reused within a step only: a resumed run repeats the solves.
+            new, info = self.solver.solve(
+                state, values, loads, start_loads=start_loads, t=t, factor_tag=("step", state.t)
+            )
         if not info.converged:
             raise SolidFailed(f"solid Newton failed at t = {t:.6g} s: {info.message}")
         return new, info
@@ -245,15 +249,32 @@ class SolidCell:
         }
 
 
+def _wall_face_shares(cell: SolidCell) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Nodes (K, nf) of the solid face under each of the fluid's wall faces and the share of
+    the fluid face's force each takes (K, nf): ``int N_a dA / A`` over the part of the solid
+    face the fluid face covers (all of it, or half with solid hexes over two layers)."""
+    meshes, facets = cell.meshes, cell.interface
+    parent = meshes.wall_face_map
+    nodes = facets.nodes[parent]  # (K, nf)
+    nf = nodes.shape[1]
+    quads = meshes.wall_quads
+    at = nodes[:, None, :] == quads[:, :, None]  # (K, 4 corners, nf)
+    if not np.all(at.sum(axis=2) == 1):
+        raise RuntimeError("a fluid wall face's corner is not a node of the solid face under it")
+    corners = FACE_NODE_COORDINATES[:nf][np.argmax(at, axis=2)]  # (K, 4, 2)
+    return nodes, facets.part_shares(cell.model.points, parent, corners)
+
+
 class CellSolid:
     """The solid participant of a coupled run (:class:`~orchestrator.coupling.participants.SolidParticipant`):
     a :class:`SolidCell` with its accepted state and the forces that state was solved under.
 
-    Interface arrays are (n, 3) in ``meshes.solid_interface_nodes`` order (mesh vertices).
-    The fluid's force on each interface face is spread over the face's nodes with the
-    element's own shape functions, ``f_a = F int N_a dA / A`` (for a trilinear face, its
-    four corners): the resultant is the fluid's exactly, and so is the moment of its
-    traction, uniform on each face. Without face forces, the nodal forces are applied at the
+    Interface arrays are (n, 3) in ``meshes.solid_interface_nodes`` order (the fluid's wall
+    points, solid nodes all). The fluid's force on each of its wall faces is spread over the
+    nodes of the solid face under it with the element's own shape functions,
+    ``f_a = F int N_a dA / A`` over the part of the solid face the fluid face covers (for a
+    trilinear face, its four corners): the resultant is the fluid's exactly, and so is the
+    moment of its traction, uniform on each fluid face. Without face forces, the nodal forces are applied at the
     vertices as they come.
     """
 
@@ -263,8 +284,7 @@ class CellSolid:
         self.nodes = cell.meshes.solid_interface_nodes
         self.state = cell.initial_state()
         self.forces = np.zeros((cell.model.n_nodes, 3))  #: nodal forces of the accepted state, N
-        facets = cell.interface
-        self._shares = facets.area_matrix.sum(axis=2) / facets.area_matrix.sum(axis=(1, 2))[:, None]
+        self._face_nodes, self._shares = _wall_face_shares(cell)
         self._trial: tuple[SolidState, np.ndarray] | None = None
 
     def nodal_forces(self, loads: FluidLoads) -> np.ndarray:
@@ -274,7 +294,7 @@ class CellSolid:
             forces[self.nodes] = loads.forces
         else:
             f = self._shares[:, :, None] * np.asarray(loads.face_forces)[:, None, :]
-            np.add.at(forces, self.cell.interface.nodes, f)
+            np.add.at(forces, self._face_nodes, f)
         return forces
 
     @staticmethod

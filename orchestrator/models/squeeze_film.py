@@ -30,7 +30,7 @@ import numpy as np
 from foam_case.analytic import duct_resistance
 from orchestrator.coupling.accelerators import Accelerator
 from orchestrator.coupling.participants import FluidFailed, FluidLoads, SolidParticipant
-from orchestrator.problem.mesh import CellMeshes, build_meshes
+from orchestrator.problem.mesh import CellMeshes, scene_meshes
 from orchestrator.problem.scene import Scene
 
 #: ``fail(step, iteration, wall_displacement)`` returns a reason to fail that evaluation, or None.
@@ -63,8 +63,8 @@ class SqueezeFilmFluid:
         solid = meshes.solid
         pos = np.full(len(solid.points), -1)
         pos[meshes.solid_interface_nodes] = np.arange(len(meshes.solid_interface_nodes))
-        #: wall quads in interface node positions, oriented out of the solid (into the cavity)
-        self.quads = pos[solid.facets["interface"]]
+        #: the fluid's wall quads in interface node positions, oriented out of the solid
+        self.quads = pos[meshes.wall_quads]
         self.x0 = solid.points[meshes.solid_interface_nodes]
         self.length = scene.geometry.tube_half_length
         sec = meshes.section
@@ -139,7 +139,7 @@ def squeeze_film_run(
     from orchestrator.models.fsi import CoupledRun
     from orchestrator.models.solid_cell import CellSolid, SolidCell
 
-    meshes = build_meshes(scene.geometry, scene.numerics.mesh)
+    meshes = scene_meshes(scene)
     solid = solid if solid is not None else CellSolid(SolidCell(scene, meshes))
     return CoupledRun(
         scene, out, SqueezeFilmFluid(scene, meshes, fail), solid, accelerator=accelerator, resume=resume

@@ -19,7 +19,9 @@ from orchestrator.outputs.layout import CHECKPOINT_DIR, CHECKPOINT_FILE, CHECKPO
 
 _META = "meta"
 #: Bump when what a checkpoint holds changes: older checkpoints are refused, not misread.
-CHECKPOINT_FORMAT = 3  # 3: the solid keeps its nodal forces on every node (quadratic faces)
+CHECKPOINT_FORMAT = (
+    4  # 3: the solid keeps its nodal forces on every node; 4: quadratic hexes over two z layers
+)
 
 
 class CheckpointError(Exception):

@@ -11,7 +11,10 @@ two meshes share their interface nodes exactly. The quarter section is
   boundary, with ``fluid_layer``, ``tube`` and ``matrix`` cells on them.
 
 Every shape uses this one topology (an O-grid around the cavity corner, so a smooth cavity
-wall never carries a block corner). The cell counts of each level are in :data:`LEVELS`;
+wall never carries a block corner). Along z the layers come in pairs (:func:`paired_layers`);
+the fluid has a cell on every layer, a solid hex spans one layer, or two with quadratic
+elements (:data:`SOLID_Z_STEP`; the points between are its mid-nodes, still solid nodes
+the fluid's wall points sit on). The cell counts of each level are in :data:`LEVELS`;
 cells across the cavity half gap = ``end + fluid_layer``.
 
 All arrays are plain numpy, SI metres, hexahedra and quads in VTK order (hexahedron bottom
@@ -25,11 +28,15 @@ import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from orchestrator.problem.geometry import CrossSection, GeometryConfig, cross_section
+
+if TYPE_CHECKING:
+    from orchestrator.problem.scene import Scene
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +60,12 @@ _FLUID_NAMES = {"y0": "symmetry_y", "x0": "symmetry_x", "wall": "wall", "z0": "s
 
 #: Default exit refinement: first layer (z = 0) / last layer (exit z = L_T) thickness.
 Z_GRADING = 4.0
+#: Refinement towards the cavity's split point (the slot's corner, where the stresses are
+#: singular), first / last interval along the side wall and along the cavity end, and of
+#: the matrix towards the tube surface (outermost / innermost radial interval). Measured on
+#: the dry cell (bench/dry_section.py, hex2, coarse): peak stress error 2.1 % ungraded,
+#: 0.95 % with these and 4 + 4 cells through tube and matrix.
+SIDE_GRADING, END_GRADING, MATRIX_GRADING = 4.0, 4.0, 4.0
 
 
 @dataclass(frozen=True)
@@ -80,17 +93,20 @@ class MeshLevel:
         return self.end + self.fluid_layer
 
 
-#: The mesh levels (the one place for cell counts). Solid / fluid hexes: coarse 1820 / 2296,
-#: medium 12960 / 12000, fine 47520 / 47520. Cells across the cavity half gap 7 / 9 / 12: a
-#: finite-volume Poiseuille flow rate across n uniform cells is 1 / (2 n^2) high, i.e. 1.0 /
-#: 0.6 / 0.35 %. Through the tube wall 2 / 4 / 5 trilinear elements (>= 4 against shear locking).
+#: The mesh levels (the one place for cell counts). coarse, medium and fine are one
+#: refinement family: medium and fine have 2 and 3 times coarse's cells in every direction
+#: (through the tube wall too; the grading ratios are the same), so their results give
+#: observed orders and an extrapolated limit. Solid / fluid hexes: coarse 2912 / 2296, medium
+#: 23296 / 18368, fine 78624 / 61992 (quadratic solids: half the solid hexes, each over two
+#: layers). Cells across the cavity half gap 7 / 14 / 21: a finite-volume Poiseuille flow rate
+#: across n uniform cells is 1 / (2 n^2) high, i.e. 1.0 / 0.26 / 0.11 %.
 LEVELS: dict[str, MeshLevel] = {
     # draft: for quick looks and the coupled-run tests (384 / 432 hexes, 5 cells across the
     # half gap: Poiseuille ~2 % high); not for numbers to quote.
     "draft": MeshLevel(side=6, end=2, fluid_layer=3, tube=2, matrix=2, z=12),
-    "coarse": MeshLevel(side=10, end=3, fluid_layer=4, tube=2, matrix=3, z=28),
-    "medium": MeshLevel(side=20, end=4, fluid_layer=5, tube=4, matrix=5, z=60),
-    "fine": MeshLevel(side=30, end=6, fluid_layer=6, tube=5, matrix=6, z=120),
+    "coarse": MeshLevel(side=10, end=3, fluid_layer=4, tube=4, matrix=4, z=28),
+    "medium": MeshLevel(side=20, end=6, fluid_layer=8, tube=8, matrix=8, z=56),
+    "fine": MeshLevel(side=30, end=9, fluid_layer=12, tube=12, matrix=12, z=84),
 }
 
 _ARC_WEIGHT = 0.3  # share of a curved piece's nodes placed by turning angle (rest: arc length)
@@ -178,8 +194,12 @@ class CellMeshes:
         Aligned node ids: ``fluid.points[fluid_wall_nodes] == solid.points[solid_interface_nodes]``
         exactly.
     wall_face_map : ndarray, shape (K,)
-        ``solid.facets["interface"][wall_face_map[k]]`` is the face ``fluid.patches["wall"][k]``
-        (same nodes, opposite orientation).
+        ``solid.facets["interface"][wall_face_map[k]]`` is the solid face that holds the fluid
+        face ``fluid.patches["wall"][k]``: the same face (same nodes, opposite orientation),
+        or with solid hexes over two layers the half of it on the fluid cell's layer.
+    wall_quads : ndarray, shape (K, 4)
+        ``fluid.patches["wall"][k]`` in solid point ids, oriented out of the solid (solid
+        nodes all: with hexes over two layers, the odd layers' points are mid-nodes).
     plane : PlaneMesh
         The cross-section mesh.
     z : ndarray, shape (nz + 1,)
@@ -193,6 +213,7 @@ class CellMeshes:
     fluid_wall_nodes: NDArray[np.int64]
     solid_interface_nodes: NDArray[np.int64]
     wall_face_map: NDArray[np.int64]
+    wall_quads: NDArray[np.int64]
     plane: PlaneMesh
     z: NDArray[np.float64]
 
@@ -200,9 +221,20 @@ class CellMeshes:
 # --------------------------------------------------------------------------- plane mesh
 
 
-def _place(piece, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def geometric_fractions(n: int, ratio: float) -> NDArray[np.float64]:
+    """n + 1 fractions 0..1 whose n intervals shrink geometrically, first / last = ``ratio``
+    (1: uniform). The same ratio at every level keeps the levels one refinement family."""
+    if ratio == 1.0 or n < 2:
+        return np.linspace(0.0, 1.0, n + 1)
+    sizes = ratio ** (-np.arange(n) / (n - 1))
+    f = np.concatenate([[0.0], np.cumsum(sizes)])
+    return f / f[-1]
+
+
+def _place(piece, n: int, ratio: float = 1.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """n + 1 nodes along a boundary piece (cavity wall, tube surface), spaced by a blend of
-    arc length and turning angle of the cavity wall so curved ends are resolved."""
+    arc length and turning angle of the cavity wall so curved ends are resolved, the
+    spacing shrinking towards the piece's end by ``ratio`` (first / last interval)."""
     s = np.linspace(0.0, 1.0, _N_DENSE)
     inner, _ = piece(s)
     d = np.diff(inner, axis=0)
@@ -212,22 +244,31 @@ def _place(piece, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     measure = length / length[-1]
     if turn[-1] > 1e-6:
         measure = (1.0 - _ARC_WEIGHT) * measure + _ARC_WEIGHT * turn / turn[-1]
-    sigma = np.interp(np.linspace(0.0, 1.0, n + 1), measure, s)
+    sigma = np.interp(geometric_fractions(n, ratio), measure, s)
     sigma[[0, -1]] = 0.0, 1.0
     return piece(sigma)
 
 
-def _radial(start: NDArray[np.float64], stop: NDArray[np.float64], n: int) -> NDArray[np.float64]:
-    """n + 1 points on each straight line start[i] -> stop[i]: shape (len, n + 1, 2)."""
-    f = np.linspace(0.0, 1.0, n + 1)[None, :, None]
+def _radial(
+    start: NDArray[np.float64], stop: NDArray[np.float64], n: int, ratio: float = 1.0
+) -> NDArray[np.float64]:
+    """n + 1 points on each straight line start[i] -> stop[i]: shape (len, n + 1, 2), the
+    spacing growing away from ``start`` by ``ratio`` (last / first interval)."""
+    f = (1.0 - geometric_fractions(n, ratio)[::-1])[None, :, None]
     return (1.0 - f) * start[:, None, :] + f * stop[:, None, :]
+
+
+def _reversed(piece):
+    """The boundary piece run backwards (its parameter s -> 1 - s)."""
+    return lambda s: piece(1.0 - np.asarray(s))
 
 
 def plane_mesh(section: CrossSection, lv: MeshLevel) -> PlaneMesh:
     """The structured quad mesh of the quarter cross-section (see the module docstring)."""
     H2, W2 = 0.5 * section.cell_height, 0.5 * section.cell_width
-    side_in, side_out = _place(section.side, lv.side)
-    end_in, end_out = _place(section.end, lv.end)
+    side_in, side_out = _place(section.side, lv.side, SIDE_GRADING)
+    # the end piece runs from the split point to x = 0: finer at its start
+    end_in, end_out = (x[::-1] for x in _place(_reversed(section.end), lv.end, END_GRADING))
     wall = np.vstack([side_in, end_in[1:]])  # cavity wall, tangential index 0..side+end
     surface = np.vstack([side_out, end_out[1:]])  # tube surface
     boundary = _cell_boundary(surface, lv.side, W2, H2)
@@ -237,7 +278,8 @@ def plane_mesh(section: CrossSection, lv: MeshLevel) -> PlaneMesh:
     split = side_in[-1]
     r = lv.end / (lv.end + lv.fluid_layer)
     yi = split[1] - (1.0 - r) * split[0]
-    fx = end_in[::-1, 0] / split[0]  # 0..1 across the core, spaced like the cavity end
+    # 0..1 across the core, spaced like the ungraded cavity end (even cells across the gap)
+    fx = _place(section.end, lv.end)[0][::-1, 0] / split[0]
     core_x = fx[:, None] * (r * side_in[None, :, 0])
     core_y = np.broadcast_to(yi * side_in[None, :, 1] / split[1], core_x.shape)
     core_ids = np.arange((lv.end + 1) * (lv.side + 1)).reshape(lv.end + 1, lv.side + 1)
@@ -249,7 +291,7 @@ def plane_mesh(section: CrossSection, lv: MeshLevel) -> PlaneMesh:
         [
             _radial(inner, wall, lv.fluid_layer),
             _radial(wall, surface, lv.tube)[:, 1:],
-            _radial(surface, boundary, lv.matrix)[:, 1:],
+            _radial(surface, boundary, lv.matrix, MATRIX_GRADING)[:, 1:],
         ],
         axis=1,
     )
@@ -367,16 +409,23 @@ def _extrude(
     names: Mapping[str, str],
     W2: float,
     H2: float,
+    step: int = 1,
 ) -> _Extruded:
-    """Extrude the kept plane quads along z and name their boundary faces."""
+    """Extrude the kept plane quads along z and name their boundary faces.
+
+    Points are made on every layer; each hex spans ``step`` layers (with ``step = 2`` the
+    odd layers' points are no hex's vertices: they are the quadratic elements' mid-nodes).
+    """
     quads = plane.quads[keep]
     plane_ids = np.unique(quads)
     local = np.full(len(plane.points), -1, dtype=np.int64)
     local[plane_ids] = np.arange(len(plane_ids))
     n2, nz = len(plane_ids), len(z) - 1
+    if nz % step:
+        raise ValueError(f"{nz} layers cannot be split into hexes of {step} layers")
     q = local[quads]
-    shift = n2 * np.arange(nz)[:, None, None]  # node id offset of each layer
-    cells = np.concatenate([q[None] + shift, q[None] + shift + n2], axis=2).reshape(-1, 8)
+    shift = n2 * np.arange(0, nz, step)[:, None, None]  # node id offset of each hex layer's base
+    cells = np.concatenate([q[None] + shift, q[None] + shift + step * n2], axis=2).reshape(-1, 8)
     points = np.column_stack([np.tile(plane.points[plane_ids], (nz + 1, 1)), np.repeat(z, n2)])
 
     edges = _boundary_edges(quads)
@@ -388,13 +437,40 @@ def _extrude(
     faces: dict[str, NDArray[np.int64]] = {}
     for k, e in by_kind.items():  # edge p -> q swept up: (p, q, q', p') points outwards
         a, b = local[e[:, 0]][None] + shift[..., 0], local[e[:, 1]][None] + shift[..., 0]
-        faces[names[k]] = np.stack([a, b, b + n2, a + n2], axis=-1).reshape(-1, 4)
+        faces[names[k]] = np.stack([a, b, b + step * n2, a + step * n2], axis=-1).reshape(-1, 4)
     faces[names["z0"]] = q[:, ::-1].copy()  # seen from -z: reversed
     faces[names["zL"]] = q + n2 * nz
     return _Extruded(points, cells, faces, plane_ids, by_kind)
 
 
-def build_meshes(cfg: GeometryConfig, level: str = "coarse", z_grading: float = Z_GRADING) -> CellMeshes:
+def paired_layers(n: int, length: float, grading: float) -> NDArray[np.float64]:
+    """Layer coordinates 0..length of n (even) layers (m): :func:`graded_layers` of n / 2 layers,
+    each split at its midpoint, so that a quadratic element over two layers has its mid-nodes
+    on the layer between them."""
+    if n % 2:
+        raise ValueError(f"paired layers need an even number of layers, not {n}")
+    z2 = graded_layers(n // 2, length, grading)
+    z = np.empty(n + 1)
+    z[::2], z[1::2] = z2, 0.5 * (z2[:-1] + z2[1:])
+    return z
+
+
+#: Layers each solid hex spans along z, per element family: a quadratic element spans two
+#: fluid layers, the solid's nodes on the layer between being its mid-nodes (the fluid still
+#: sees the wall at every solid node along z, at half the solid's cost).
+SOLID_Z_STEP = {"hex1": 1, "hexs2": 2, "hex2": 2}
+
+
+def scene_meshes(scene: Scene) -> CellMeshes:
+    """The meshes of a scene's cell: its geometry, mesh level and solid element family."""
+    return build_meshes(
+        scene.geometry, scene.numerics.mesh, solid_z_step=SOLID_Z_STEP[scene.numerics.tube_element]
+    )
+
+
+def build_meshes(
+    cfg: GeometryConfig, level: str = "coarse", z_grading: float = Z_GRADING, solid_z_step: int = 1
+) -> CellMeshes:
     """Build the matching solid and fluid hexahedral meshes of one cell.
 
     Parameters
@@ -404,7 +480,9 @@ def build_meshes(cfg: GeometryConfig, level: str = "coarse", z_grading: float = 
     level : str
         A key of :data:`LEVELS`.
     z_grading : float
-        First (z = 0) / last (exit, z = L_T) layer thickness; > 1 refines towards the exit.
+        First (z = 0) / last (exit, z = L_T) layer-pair thickness; > 1 refines towards the exit.
+    solid_z_step : {1, 2}
+        Layers each solid hex spans (:data:`SOLID_Z_STEP`); the fluid has a cell on every layer.
 
     Returns
     -------
@@ -420,9 +498,11 @@ def build_meshes(cfg: GeometryConfig, level: str = "coarse", z_grading: float = 
     lv = LEVELS[level]
     section = cross_section(cfg)
     plane = plane_mesh(section, lv)
-    z = graded_layers(lv.z, cfg.tube_half_length, z_grading)
+    if solid_z_step not in (1, 2):
+        raise ValueError(f"solid_z_step = {solid_z_step!r}; valid: 1, 2")
+    z = paired_layers(lv.z, cfg.tube_half_length, z_grading)
     W2, H2 = 0.5 * cfg.cell_width, 0.5 * cfg.cell_height
-    solid = _extrude(plane, plane.region != CAVITY, z, _SOLID_NAMES, W2, H2)
+    solid = _extrude(plane, plane.region != CAVITY, z, _SOLID_NAMES, W2, H2, step=solid_z_step)
     fluid = _extrude(plane, plane.region == CAVITY, z, _FLUID_NAMES, W2, H2)
 
     # interface: plane nodes in both meshes, at every layer
@@ -438,11 +518,18 @@ def build_meshes(cfg: GeometryConfig, level: str = "coarse", z_grading: float = 
     f_order = np.lexsort(np.sort(f_edges, axis=1).T)
     perm = np.empty(len(f_edges), dtype=np.int64)
     perm[f_order] = s_order
-    wall_face_map = (perm[None] + len(s_edges) * np.arange(len(z) - 1)[:, None]).ravel()
+    fluid_layer = np.arange(len(z) - 1)[:, None]
+    wall_face_map = (perm[None] + len(s_edges) * (fluid_layer // solid_z_step)).ravel()
+    solid_of = np.full(len(fluid.points), -1)
+    solid_of[fluid_nodes] = solid_nodes
+    wall_quads = solid_of[fluid.faces["wall"][:, ::-1]]  # reversed: outward from the solid
 
     meshes = CellMeshes(
         solid=SolidMesh(
-            solid.points, solid.cells, np.tile(plane.region[plane.region != CAVITY], lv.z), solid.faces
+            solid.points,
+            solid.cells,
+            np.tile(plane.region[plane.region != CAVITY], lv.z // solid_z_step),
+            solid.faces,
         ),
         fluid=FluidMesh(fluid.points, fluid.cells, fluid.faces),
         section=section,
@@ -450,6 +537,7 @@ def build_meshes(cfg: GeometryConfig, level: str = "coarse", z_grading: float = 
         fluid_wall_nodes=fluid_nodes,
         solid_interface_nodes=solid_nodes,
         wall_face_map=wall_face_map,
+        wall_quads=wall_quads,
         plane=plane,
         z=z,
     )
@@ -515,7 +603,7 @@ def build_section_meshes(
         layer.plane_ids,
         section,
         level,
-        graded_layers(lv.z, cfg.tube_half_length, z_grading),
+        paired_layers(lv.z, cfg.tube_half_length, z_grading),
         thickness,
     )
 

@@ -96,11 +96,11 @@ def cmd_pi(args: argparse.Namespace) -> int:
 
 
 def cmd_mesh(args: argparse.Namespace) -> int:
-    from orchestrator.problem.mesh import build_meshes, plot_cross_section, write_vtu
+    from orchestrator.problem.mesh import plot_cross_section, scene_meshes, write_vtu
 
     scene = load_scene(args.scene, args.overrides)
     check_out_dir(args.out)
-    meshes = build_meshes(scene.geometry, scene.numerics.mesh)
+    meshes = scene_meshes(scene)
     args.out.mkdir(parents=True, exist_ok=True)
     write_vtu(meshes.solid, args.out / "solid_mesh.vtu")
     write_vtu(meshes.fluid, args.out / "fluid_mesh.vtu")
