@@ -7,7 +7,8 @@ older version does not know go there). The versions run
 one after the other, each in its own process (``python3 -m orchestrator run``) on the
 version's own copy of the scene file, so the machine's load is as alike as it gets. Per
 version: wall time, its fluid / solid / other split, coupling iterations per step, steps
-done, the efficiency Sigma (when a full cycle was run) and the last step's average stress
+done, the efficiency Sigma and the energy balance error (when a full cycle was run) and the
+last step's average stress
 and centre pressure. ``--repeat`` runs the whole sequence again (the table keeps each run).
 
     python3 bench/versions.py 6f1725b . .@numerics.tube_element=hex1@numerics.matrix_element=hex1
@@ -45,6 +46,7 @@ COLUMNS = [
     "other_s",
     "iterations",
     "sigma",
+    "energy_error",
     "stress_avg",
     "p_center",
 ]
@@ -96,6 +98,7 @@ def run_version(tree: Path, scene: str, sets: list[str], out: Path, budget: floa
         "other_s": split.get("other"),
         "iterations": summary.get("mean_coupling_iterations"),
         "sigma": summary.get("efficiency"),
+        "energy_error": summary.get("energy_balance_error"),
         "stress_avg": to_float(last.get("stress_avg")),
         "p_center": to_float(last.get("p_center")),
     }

@@ -116,7 +116,7 @@ def test_run_of_a_directory_without_scene_toml_says_so(tmp_path, capsys):
 
 def test_run_of_an_infeasible_amplitude_is_refused_naming_it(tmp_path, capsys):
     """A/H = -0.4 is inside the key's range but past where the dry section closes
-    (draft: A/H = -0.02547): an invalid scene naming both, and no run directory."""
+    (draft: A/H = -0.0253): an invalid scene naming both, and no run directory."""
     out = tmp_path / "run"
     assert (
         main(
@@ -138,7 +138,7 @@ def test_run_of_an_infeasible_amplitude_is_refused_naming_it(tmp_path, capsys):
     assert line.startswith(
         "macfsi: invalid scene: loading.amplitude_ratio = -0.4: the dry "
         "cross-section (draft mesh) closes its cavity side walls to 95 % at "
-        "A/H = -0.02547"
+        "A/H = -0.0253"
     )
     assert not out.exists()
 

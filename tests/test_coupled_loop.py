@@ -77,15 +77,14 @@ def test_the_default_quadratic_solid_keeps_mass_and_energy_balanced(tmp_path):
     solid's nodes, so the energy balance stays within 5e-5 (measured 1.1e-5). The fluid sees
     the wall only at the solid's vertices and mid-nodes along z, the solid's cavity is
     bounded by its faces curved in the section: outflow and the solid cavity's volume rate
-    differ by at most 1.2e-2 of the largest outflow on the draft cell (measured 1.02e-2: its
-    side-wall cells, graded towards the corner, are long at y = 0, where the wall bends
-    most; the coarse default meets the issue's 5e-3, slow test below)."""
+    differ by at most 5e-3 of the largest outflow (the issue's bound; measured 3.9e-3 on
+    the ungraded draft cell; the graded coarse default: slow test below)."""
     s = load_scene(ROOT / "cases" / "default.toml", BASE[:3] + ["numerics.cycles=1.5"])
     assert s.numerics.tube_element == s.numerics.matrix_element == "hex2"
     result = squeeze_film_run(s, tmp_path).run(progress=False)
     assert result.summary["status"] == "finished"
     assert abs(result.summary["energy_balance_error"]) < 5e-5
-    assert _mass_balance(s, tmp_path) < 1.2e-2
+    assert _mass_balance(s, tmp_path) < 5e-3
 
 
 def _mass_balance(s, out: Path) -> float:
@@ -100,7 +99,8 @@ def _mass_balance(s, out: Path) -> float:
 def test_the_default_coarse_cell_keeps_the_mass_balance_within_half_a_percent(tmp_path):
     """The default elements on the default (coarse) cell, the first half cycle at 6 steps per
     cycle (the peak flow): outflow and the solid cavity's volume rate agree within 5e-3 of
-    the peak (the issue's bound; measured 3.6e-3, 90 s)."""
+    the peak (the issue's bound; measured 3.6e-3, 90 s: the side-wall cells, graded towards
+    the corner, are longest at y = 0, where the wall bends most; 1.7e-3 ungraded)."""
     s = load_scene(
         ROOT / "cases" / "default.toml",
         ["numerics.vtu_interval=0", "numerics.steps_per_cycle=6", "numerics.cycles=0.5"],

@@ -2,7 +2,7 @@
 amplitude; participant failures are run failures; sweeps have their own errors.
 
 Reference figures (default geometry and 27-node elements, measured): the dry cross-section's
-side walls reach 95 % closure at A/H = -0.02547 (draft mesh), -0.02571 (coarse), -0.02584
+side walls reach 95 % closure at A/H = -0.02530 (draft mesh), -0.02571 (coarse), -0.02584
 (medium); at A/H = -0.0125 the closure is 0.4437 (coarse; its extrapolated mesh limit is
 0.4403, bench/dry_section.py).
 """
@@ -139,7 +139,7 @@ def test_run_scene_refuses_an_infeasible_scene_before_any_model_runs(tmp_path, f
     """At every fidelity, A/H = -0.4 is an InfeasibleScene from run_scene, and the run
     directory is not even created."""
     s = scene("numerics.mesh=draft", "loading.amplitude_ratio=-0.4", f"numerics.fidelity={fidelity}")
-    with pytest.raises(InfeasibleScene, match=r"A/H = -0\.02547"):
+    with pytest.raises(InfeasibleScene, match=r"A/H = -0\.0253"):
         run_scene(s, tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
 
@@ -158,7 +158,7 @@ def test_a_sweep_with_an_infeasible_point_is_refused_naming_it(tmp_path):
     assert text.startswith(
         "point p0001 (loading.amplitude_ratio=-0.03): loading.amplitude_ratio = -0.03: the dry cross-section"
     )
-    assert "A/H = -0.02547" in text and "(1 more points likewise)" in text
+    assert "A/H = -0.0253" in text and "(1 more points likewise)" in text
 
 
 # ------------------------------------------------------------------ error classes

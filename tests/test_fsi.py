@@ -64,17 +64,16 @@ def test_the_default_quadratic_solid_keeps_the_balances_with_openfoam(tmp_path):
     """Default triquadratic elements (27-node hexes) on the draft cell, 6 steps: OpenFOAM's
     face forces enter through the faces' shape functions and the fluid's work is counted on
     the solid's nodes, so top work = strain energy + fluid work within 5e-5 (measured
-    1.3e-5). The fluid follows the wall's vertices and mid-nodes along z, the solid's cavity
+    2.2e-5). The fluid follows the wall's vertices and mid-nodes along z, the solid's cavity
     is bounded by its faces curved in the section: exit flow and the solid cavity's volume
-    rate agree within 1.2e-2 of the peak flow every step on the draft cell (measured 9.4e-3;
-    its long side-wall cells at y = 0; the coarse default: 3.6e-3, test_coupled_loop.py)."""
+    rate agree within 5e-3 of the peak flow every step (the issue's bound; measured 3.4e-3)."""
     s = load_scene("cases/default.toml", SETTINGS[2:])
     assert s.numerics.tube_element == "hex2"
     openfoam_run(s, tmp_path).run(progress=False)
     h = read(tmp_path)
     loss = -np.diff(h["cavity_volume"]) / np.diff(h["t"])
     q = h["exit_flow_rate"][1:]
-    assert np.max(np.abs(q - loss)) < 1.2e-2 * q.max()
+    assert np.max(np.abs(q - loss)) < 5e-3 * q.max()
     g = s.geometry
     volume = g.cell_width * g.cell_height * g.tube_half_length / 4
     w_top = volume * np.sum(0.5 * (h["stress_avg"][1:] + h["stress_avg"][:-1]) * np.diff(h["strain"]))
@@ -83,10 +82,8 @@ def test_the_default_quadratic_solid_keeps_the_balances_with_openfoam(tmp_path):
 
 def test_energy_balance_boundary_work_is_stored_or_given_to_the_fluid(reference_run):
     """Quasi-static hyperelastic solid: top-boundary work = strain energy + work on the
-    fluid (both sides by the trapezoidal rule, so the remainder is their time error), within
-    2e-4 of the work (measured 1.15e-4 with these trilinear elements, the fluid taking 31 %
-    of it; 6.7e-6 on the ungraded mesh: the Q1/P0 matrix's thin cells graded towards the
-    tube; the default hex2 on the same mesh: 1.3e-5, test above)."""
+    fluid (both sides by the trapezoidal rule), within 5e-5 of the work (measured 6.7e-6,
+    with the fluid taking 31 % of it; 7x margin)."""
     h = read(reference_run)
     s = scene()
     g = s.geometry
@@ -94,7 +91,7 @@ def test_energy_balance_boundary_work_is_stored_or_given_to_the_fluid(reference_
     w_top = volume * np.sum(0.5 * (h["stress_avg"][1:] + h["stress_avg"][:-1]) * np.diff(h["strain"]))
     stored = h["strain_energy"][-1]
     assert h["fluid_work"][-1] > 0.1 * w_top
-    assert stored + h["fluid_work"][-1] == pytest.approx(w_top, rel=2e-4)
+    assert stored + h["fluid_work"][-1] == pytest.approx(w_top, rel=5e-5)
 
 
 def test_the_coupling_tolerance_bounds_the_error_against_a_tightly_converged_run(reference_run, tmp_path):

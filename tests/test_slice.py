@@ -261,10 +261,10 @@ def test_slice_extremes_end_in_a_balanced_result(overrides, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "overrides", [["fluid.mu=50"], ["loading.amplitude_ratio=-0.021"]], ids=["omega_mu_1000pi", "A_H_0.021"]
+    "overrides", [["fluid.mu=50"], ["loading.amplitude_ratio=-0.02"]], ids=["omega_mu_1000pi", "A_H_0.02"]
 )
 def test_exit_closes_at_large_omega_mu_or_amplitude(overrides, tmp_path):
-    """omega*mu = 1000 pi Pa, or |A/H| = 0.021 (draft: 0.937 at 0.02): the pressurised centre stretches, the sections
+    """omega*mu = 1000 pi Pa, or |A/H| = 0.02: the pressurised centre stretches, the sections
     at the exit shorten, and the side walls there reach 95 % closure (the reference's contact
     regime): the run stops with status 'closed' and says where and when."""
     s = scene("numerics.mesh=draft", *overrides)

@@ -274,8 +274,8 @@ class CellSolid:
     nodes of the solid face under it with the element's own shape functions,
     ``f_a = F int N_a dA / A`` over the part of the solid face the fluid face covers (for a
     trilinear face, its four corners): the resultant is the fluid's exactly, and so is the
-    moment of its traction, uniform on each fluid face. Without face forces, the nodal forces are applied at the
-    vertices as they come.
+    moment of its traction, uniform on each fluid face. Without face forces, the nodal
+    forces are applied at the interface nodes as they come.
     """
 
     def __init__(self, cell: SolidCell):

@@ -63,8 +63,8 @@ Z_GRADING = 4.0
 #: Refinement towards the cavity's split point (the slot's corner, where the stresses are
 #: singular), first / last interval along the side wall and along the cavity end, and of
 #: the matrix towards the tube surface (outermost / innermost radial interval). Measured on
-#: the dry cell (bench/dry_section.py, hex2, coarse): peak stress error 2.1 % ungraded,
-#: 0.95 % with these and 4 + 4 cells through tube and matrix.
+#: the dry cell (bench/dry_section.py, hex2, coarse): peak stress error 2.1 % ungraded with
+#: 2 + 3 cells through tube and matrix, 0.94 % with these and 4 + 4 (docs/solver-facts.md).
 SIDE_GRADING, END_GRADING, MATRIX_GRADING = 4.0, 4.0, 4.0
 
 
@@ -78,6 +78,7 @@ class MeshLevel:
     tube: int  #: through the tube wall
     matrix: int  #: from the tube surface to the cell boundary
     z: int  #: layers along the tube half-length
+    graded: bool = True  #: refined towards the cavity corner (:data:`SIDE_GRADING` ...)
 
     @property
     def solid_hexes(self) -> int:
@@ -102,8 +103,8 @@ class MeshLevel:
 #: across n uniform cells is 1 / (2 n^2) high, i.e. 1.0 / 0.26 / 0.11 %.
 LEVELS: dict[str, MeshLevel] = {
     # draft: for quick looks and the coupled-run tests (384 / 432 hexes, 5 cells across the
-    # half gap: Poiseuille ~2 % high); not for numbers to quote.
-    "draft": MeshLevel(side=6, end=2, fluid_layer=3, tube=2, matrix=2, z=12),
+    # half gap: Poiseuille ~2 % high; ungraded); not for numbers to quote.
+    "draft": MeshLevel(side=6, end=2, fluid_layer=3, tube=2, matrix=2, z=12, graded=False),
     "coarse": MeshLevel(side=10, end=3, fluid_layer=4, tube=4, matrix=4, z=28),
     "medium": MeshLevel(side=20, end=6, fluid_layer=8, tube=8, matrix=8, z=56),
     "fine": MeshLevel(side=30, end=9, fluid_layer=12, tube=12, matrix=12, z=84),
@@ -266,9 +267,10 @@ def _reversed(piece):
 def plane_mesh(section: CrossSection, lv: MeshLevel) -> PlaneMesh:
     """The structured quad mesh of the quarter cross-section (see the module docstring)."""
     H2, W2 = 0.5 * section.cell_height, 0.5 * section.cell_width
-    side_in, side_out = _place(section.side, lv.side, SIDE_GRADING)
+    side, end, matrix = (SIDE_GRADING, END_GRADING, MATRIX_GRADING) if lv.graded else (1.0, 1.0, 1.0)
+    side_in, side_out = _place(section.side, lv.side, side)
     # the end piece runs from the split point to x = 0: finer at its start
-    end_in, end_out = (x[::-1] for x in _place(_reversed(section.end), lv.end, END_GRADING))
+    end_in, end_out = (x[::-1] for x in _place(_reversed(section.end), lv.end, end))
     wall = np.vstack([side_in, end_in[1:]])  # cavity wall, tangential index 0..side+end
     surface = np.vstack([side_out, end_out[1:]])  # tube surface
     boundary = _cell_boundary(surface, lv.side, W2, H2)
@@ -291,7 +293,7 @@ def plane_mesh(section: CrossSection, lv: MeshLevel) -> PlaneMesh:
         [
             _radial(inner, wall, lv.fluid_layer),
             _radial(wall, surface, lv.tube)[:, 1:],
-            _radial(surface, boundary, lv.matrix, MATRIX_GRADING)[:, 1:],
+            _radial(surface, boundary, lv.matrix, matrix)[:, 1:],
         ],
         axis=1,
     )
