@@ -197,13 +197,11 @@ class Discretisation:
         points = np.asarray(points, dtype=float)
         self.n_vertices = len(points)
         nodes = np.array(b.doflocs.T)
-        # the vertices no element uses have no doflocs (and those after the last used one no node)
-        k = min(self.mesh.nvertices, self.n_vertices)
-        nodes[:k] = points[:k]
         node_of = _merge_unused_vertices(points, hexes, nodes, self.mesh.nvertices)
         self.n_nodes = int(node_of.max()) + 1
         self.nodes = np.empty((self.n_nodes, 3))
         self.nodes[node_of] = nodes
+        # the vertices no element uses have no doflocs (and those after the last used one no node)
         k = min(self.n_nodes, self.n_vertices)
         self.nodes[:k] = points[:k]
         self.element_nodes = np.ascontiguousarray(node_of[b.element_dofs.T], dtype=np.int64)

@@ -19,9 +19,8 @@ from orchestrator.outputs.layout import CHECKPOINT_DIR, CHECKPOINT_FILE, CHECKPO
 
 _META = "meta"
 #: Bump when what a checkpoint holds changes: older checkpoints are refused, not misread.
-CHECKPOINT_FORMAT = (
-    4  # 3: the solid keeps its nodal forces on every node; 4: quadratic hexes over two z layers
-)
+# 3: the solid keeps its nodal forces on every node; 4: quadratic hexes over two z layers
+CHECKPOINT_FORMAT = 4
 
 
 class CheckpointError(Exception):
