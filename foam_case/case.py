@@ -105,19 +105,37 @@ class CaseConfig:
     ddt_scheme : {"Euler", "backward"}
         Time scheme.
     n_outer_correctors, n_correctors : int
-        PIMPLE outer loops and pressure correctors per step (>= 1). This flow is
+        Most PIMPLE outer loops, and pressure correctors, per step (>= 1). This flow is
         viscous-dominated (dt ~ 40-200 viscous times a^2/nu) on cells of aspect ratio
-        ~100: PISO correctors barely converge it, SIMPLEC outer loops do. Measured on the
-        verification cases: 50 outer loops bring each step's flow rate within ~0.5 %.
+        ~100: PISO correctors barely converge it, SIMPLEC outer loops do, each one
+        shrinking the pressure error by a factor of about 0.8 (bench/fluid.py, study
+        ``accuracy``). With ``outer_tolerance`` the loops stop earlier; this is the cap.
     consistent : bool
         SIMPLEC pressure correction (needed by the outer loops without p relaxation).
     momentum_predictor : bool
         Solve the momentum predictor.
     relax_u, relax_p : float
         Under-relaxation of U (equation) and p (field) in all but the final outer loop.
+        In a squeeze flow U at 1 converges faster: the SIMPLEC pressure equation needs no
+        relaxation, and a final loop that relaxes differently from the others undoes part
+        of their convergence.
     outer_tolerance : float
-        If > 0, stop the outer loops once p's initial residual is below it (>= 0; 0: run
-        all). Off by default: p converges before U does, so the loop stops too early.
+        If > 0, stop the outer loops once p's normalised initial residual is below it
+        (>= 0; 0: run all ``n_outer_correctors``). Right where the wall motion drives the
+        flow, so that an error in U shows in p. Measured (bench/fluid.py, study
+        ``accuracy``; U at 1): at 1e-5 a squeeze step's centre pressure is within 2e-6
+        (2.3k-cell cavity) and 6e-5 (9.6k-cell box) of the step converged by 600 loops,
+        its exit flow within 1e-6, in 30-40 loops. Wrong for a flow the pressure drives:
+        the Poiseuille duct's p residual is below 1e-7 after 2 loops with its flow rate
+        still 1.2 % low.
+    pressure_rel_tol : float
+        Relative tolerance of every pressure solve, in [0, 1): v1912's pimpleFoam solves
+        each outer loop's pressure with the ``pFinal`` settings, and the outer loops
+        converge it anyway: 0.05 halves the pressure iterations and leaves the exit flow
+        within 1e-6 of the tight solve's. Loose solves on a mesh that OpenFOAM's own
+        motion has inverted end in a floating-point exception, not in the volume check
+        after the run: use it with ``mesh_motion = "harmonic"``, whose meshes are checked
+        before OpenFOAM runs (the orchestrator's setting).
     tolerance : float
         Absolute tolerance of the final pressure and velocity solves (> 0).
     max_iterations : int
@@ -165,6 +183,7 @@ class CaseConfig:
     relax_u: float = 0.9
     relax_p: float = 1.0
     outer_tolerance: float = 0.0
+    pressure_rel_tol: float = 0.0
     tolerance: float = 1e-9
     max_iterations: int = 1000
     stall_residual: float = 1e-5
@@ -195,6 +214,8 @@ class CaseConfig:
                 raise ValueError(f"CaseConfig.{name} must be in (0, 1], got {getattr(self, name)}")
         if not (self.outer_tolerance >= 0):
             raise ValueError(f"CaseConfig.outer_tolerance must be >= 0, got {self.outer_tolerance}")
+        if not (0 <= self.pressure_rel_tol < 1):
+            raise ValueError(f"CaseConfig.pressure_rel_tol must be in [0, 1), got {self.pressure_rel_tol}")
         for name in ("tolerance", "stall_residual"):
             if not (getattr(self, name) > 0):
                 raise ValueError(f"CaseConfig.{name} must be > 0, got {getattr(self, name)}")
@@ -298,8 +319,7 @@ def _fv_schemes(config: CaseConfig) -> dict:
 def _fv_solution(config: CaseConfig) -> dict:
     base = dict(PRESSURE_SOLVERS[config.pressure_solver])
     cap = {"maxIter": config.max_iterations}
-    p = {**base, "tolerance": config.tolerance, "relTol": 0.01, **cap}
-    p_final = {**base, "tolerance": config.tolerance, "relTol": 0.0, **cap}
+    p = {**base, "tolerance": config.tolerance, "relTol": config.pressure_rel_tol, **cap}
     # U to full tolerance in every outer loop: a loose U solve lets the loop drift
     u_solver = {
         "solver": "PBiCGStab",
@@ -308,7 +328,8 @@ def _fv_solution(config: CaseConfig) -> dict:
         "relTol": 0.0,
         **cap,
     }
-    solvers = {"p": p, "pFinal": p_final, '"pcorr.*"': {**p_final}, '"U.*"': u_solver}
+    pcorr = {**p, "relTol": 0.0}  # the mesh-flux correction sets the step's volume balance
+    solvers = {"p": p, "pFinal": {**p}, '"pcorr.*"': pcorr, '"U.*"': u_solver}
     if config.moving:
         # PCG: GAMG stalls on some of these anisotropic meshes (see PRESSURE_SOLVERS)
         disp = {"solver": "PCG", "preconditioner": "DIC", "tolerance": 1e-10, "relTol": 0.0, **cap}
@@ -321,8 +342,7 @@ def _fv_solution(config: CaseConfig) -> dict:
         "consistent": config.consistent,
     }
     if config.outer_tolerance > 0:
-        # p only: the normalised residual of a null U component (Ux in duct flow) stays
-        # O(1e-3); but p converges before U does, so this may stop the loop early.
+        # p only: the normalised residual of a null U component (Ux in duct flow) stays O(1e-3)
         pimple["residualControl"] = {layout.PRESSURE: {"tolerance": config.outer_tolerance, "relTol": 0}}
     if config.moving:
         pimple.update(correctPhi=True, moveMeshOuterCorrectors=False, checkMeshCourantNo=False)

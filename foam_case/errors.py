@@ -71,12 +71,21 @@ _FATAL = re.compile(
     r"FOAM FATAL (IO )?ERROR|Foam::error::printStack|Foam::sigFpe::sigHandler|Foam::sigSegv::sigHandler"
 )
 _TIME_LINE = re.compile(r"^Time = (\S+)", re.MULTILINE)
+_OUTER_LOOP = re.compile(r"^PIMPLE: iteration (\d+)", re.MULTILINE)
+_OUTER_CONVERGED = re.compile(r"^PIMPLE: converged in (\d+) iterations", re.MULTILINE)
 
 
 def solver_records(text: str) -> Iterator[SolverRecord]:
     """All linear solves in a log text."""
     for m in _SOLVING.finditer(text):
         yield SolverRecord(m[1], m[2], float(m[3]), float(m[4]), int(m[5]))
+
+
+def outer_loops(text: str) -> tuple[int, bool]:
+    """PIMPLE outer loops of the (last) time step in a log text, and whether they met the
+    residual control (``False`` also when the case sets none)."""
+    loops = _OUTER_LOOP.findall(text)
+    return (int(loops[-1]) if loops else 0), _OUTER_CONVERGED.search(text) is not None
 
 
 def _excerpt(text: str, start: int, lines: int = 12) -> str:

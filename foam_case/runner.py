@@ -33,7 +33,14 @@ import numpy as np
 
 from . import layout
 from .case import CaseConfig, FoamCase, open_case, write_control_dict, write_field
-from .errors import FoamFatalError, MissingOutputError, NegativeCellVolumeError, StepNotRunError, check_log
+from .errors import (
+    FoamFatalError,
+    MissingOutputError,
+    NegativeCellVolumeError,
+    StepNotRunError,
+    check_log,
+    outer_loops,
+)
 from .foamfile import FoamHeader, Uniform, read_foam, write_foam
 from .mesh import HexMesh, cell_volumes, face_geometry, inverted_corners
 
@@ -78,6 +85,8 @@ class StepResult:
     log_path : Path
     wall_time : float
         Wall-clock time of the OpenFOAM run (s).
+    outer_loops : int
+        PIMPLE outer loops the step took.
     """
 
     time: float
@@ -93,6 +102,7 @@ class StepResult:
     exit_velocity: np.ndarray
     log_path: Path
     wall_time: float
+    outer_loops: int = 0
 
 
 def _check_cells(
@@ -273,9 +283,9 @@ class FoamRunner:
             self.case_dir / layout.LOG_DIR / f"{_log_stem(self.step_index + 1)}_iter{self.iteration:03d}.log"
         )
         self._last_log = log_path
-        wall_time = self._run(log_path)
+        wall_time, loops = self._run(log_path)
         new_name = self._new_time_dir(t_end, log_path)
-        result = self._collect(new_name, t_end, log_path, wall_time)
+        result = self._collect(new_name, t_end, log_path, wall_time, loops)
         self._pending = (new_name, t_end)
         self.iteration += 1
         return result
@@ -373,7 +383,8 @@ class FoamRunner:
             for fo in post.iterdir():
                 shutil.rmtree(fo / name, ignore_errors=True)
 
-    def _run(self, log_path: Path) -> float:
+    def _run(self, log_path: Path) -> tuple[float, int]:
+        """Run the solver into ``log_path``; its wall time (s) and outer loops."""
         env = {**os.environ, **layout.FOAM_ENV}
         log_path.parent.mkdir(exist_ok=True)
         t0 = _time.perf_counter()
@@ -395,8 +406,18 @@ class FoamRunner:
         text = log_path.read_text(errors="replace")
         cfg = self.case.config
         check_log(text, proc.returncode, cfg.max_iterations, self.case_dir, log_path, cfg.stall_residual)
-        log.debug("%s ran in %.3f s", log_path.name, wall_time)
-        return wall_time
+        loops, converged = outer_loops(text)
+        if cfg.outer_tolerance > 0 and not converged:
+            # kept (the step is usable), but not to the accuracy the tolerance stands for
+            log.warning(
+                "the outer loops stopped at n_outer_correctors = %d before p's residual "
+                "fell below outer_tolerance = %g [%s]",
+                loops,
+                cfg.outer_tolerance,
+                log_path,
+            )
+        log.debug("%s ran in %.3f s (%d outer loops)", log_path.name, wall_time, loops)
+        return wall_time, loops
 
     def _new_time_dir(self, t_end: float, log_path: Path) -> str:
         times = _time_dirs(self.case_dir)
@@ -414,7 +435,7 @@ class FoamRunner:
             raise MissingOutputError(f"missing output file {path}", self.case_dir, log_path)
         return read_foam(path).body
 
-    def _collect(self, name: str, t_end: float, log_path: Path, wall_time: float) -> StepResult:
+    def _collect(self, name: str, t_end: float, log_path: Path, wall_time: float, loops: int) -> StepResult:
         case, fluid = self.case, self.case.config.fluid
         poly = case.polymesh
         points = poly.points
@@ -459,6 +480,7 @@ class FoamRunner:
             exit_velocity=u_exit,
             log_path=log_path,
             wall_time=wall_time,
+            outer_loops=loops,
         )
         for key in ("face_traction", "exit_flow_rate", "centre_pressure"):
             if not np.all(np.isfinite(getattr(result, key))):

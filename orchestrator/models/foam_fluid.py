@@ -28,14 +28,28 @@ from orchestrator.problem.scene import Scene
 
 log = logging.getLogger(__name__)
 
+#: Outer loops and pressure solves for the wall-driven cavity flow: loops until p's
+#: residual is 1e-5 (at most 100), U unrelaxed, pressure solves to 5 % of their initial
+#: residual (the harmonic motion's meshes are checked before each run, see CaseConfig).
+SQUEEZE_FLOW_LOOPS: dict[str, Any] = dict(
+    n_outer_correctors=100, outer_tolerance=1e-5, relax_u=1.0, pressure_rel_tol=0.05
+)
+
 
 def fluid_config(scene: Scene) -> CaseConfig:
-    """The OpenFOAM case settings a scene implies (fluid fields kept every vtu_interval steps)."""
+    """The OpenFOAM case settings a scene implies (fluid fields kept every vtu_interval steps).
+
+    The outer loops stop on the pressure residual (the wall motion drives this flow), at
+    a tolerance that puts a step within 1e-4 of the fully converged step (see
+    :class:`foam_case.CaseConfig`; bench/fluid.py, study ``accuracy``).
+    """
     return CaseConfig(
         fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
         dt=scene.time_step,
+        ddt_scheme="backward" if scene.numerics.time_scheme == "bdf2" else "Euler",
         paraview_interval=scene.numerics.vtu_interval,
         mesh_motion="harmonic",
+        **SQUEEZE_FLOW_LOOPS,
     )
 
 

@@ -23,7 +23,8 @@ fluid flows along the tube as in a duct whose cross-section is the deformed cavi
   ``eps = 0``, overestimates Sigma by ~5 % at the default point.)
 * **Flow.** Finite volumes on the z stations of the mesh level (graded towards the exit):
   ``d a/dt + dq/dz = 0``, ``p = 0`` at the exit z = L_T, ``q = 0`` at z = 0 (symmetry);
-  backward Euler in time (as the 3D fluid), iterated on the nodal pressures each step.
+  backward Euler or BDF2 in time (``numerics.time_scheme``, as the 3D fluid), iterated on
+  the nodal pressures each step.
 
 Outputs are those of ``macfsi run`` (``history.csv``, ``summary.json``, ``hysteresis.png``);
 ``slice_table.npz`` keeps the section table. The run checkpoints every step and resumes.
@@ -62,6 +63,7 @@ from orchestrator.outputs.layout import HISTORY_FILE, SLICE_TABLE_FILE
 from orchestrator.problem.fidelity import choose_fidelity
 from orchestrator.problem.mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
 from orchestrator.problem.scene import Scene, SceneError, scene_to_dict
+from orchestrator.problem.time_schemes import rate_terms
 from solid import (
     FacetSet,
     FollowerPressure,
@@ -469,11 +471,13 @@ def flow_step(
     dt: float,
     mu: float,
     axial: bool = True,
+    area_older: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None, int]:
-    """Backward-Euler step of ``d a/dt + dq/dz = 0`` for the nodal pressures (Pa).
+    """Backward-Euler (or BDF2) step of ``d a/dt + dq/dz = 0`` for the nodal pressures (Pa).
 
     Finite volumes: ``r_i = L_i (a_i - a_i^n) / dt + q_i - q_(i-1)`` with the segment flows
-    ``q_s = -(k_s + k_s+1) / (2 mu) (p_s+1 - p_s) / h_s``. Nodes 0..N-1 are unknown (node N,
+    ``q_s = -(k_s + k_s+1) / (2 mu) (p_s+1 - p_s) / h_s``. Given ``area_older`` (the areas
+    at t_n - dt), the rate is BDF2's ``(3 a_i - 4 a_i^n + a_i^(n-1)) / (2 dt)``. Nodes 0..N-1 are unknown (node N,
     the exit, has p = 0). With ``axial`` the stations' axial strains follow from
     :func:`axial_strains` (else plane strain). Newton: the Jacobian is tridiagonal plus,
     through the axial strains, a rank-one term (Sherman-Morrison).
@@ -487,6 +491,7 @@ def flow_step(
     """
     h, L = stations.h, stations.lengths
     n = len(stations.z) - 1
+    c0, history = rate_terms("bdf2", area_old, area_older)
     p = np.append(p_guess[:n], 0.0)
     scale = None
     for it in range(1, NEWTON_MAX + 1):
@@ -497,7 +502,7 @@ def flow_step(
         dk = section_values(table, v, p, eps, "conductance", dp=1)
         kbar, grad = 0.5 * (k[:-1] + k[1:]), (p[1:] - p[:-1]) / h
         q = -kbar * grad / mu
-        r = L[:n] * (a[:n] - area_old[:n]) / dt + q - np.concatenate([[0.0], q[:-1]])
+        r = L[:n] * (c0 * a[:n] - history[:n]) / dt + q - np.concatenate([[0.0], q[:-1]])
         # dq_s/dp_s, dq_s/dp_s+1 and dq_s/dk_s = dq_s/dk_s+1
         ql, qr, qk = (
             (-0.5 * dk[:-1] * grad + kbar / h) / mu,
@@ -505,11 +510,15 @@ def flow_step(
             -0.5 * grad / mu,
         )
         band = np.zeros((3, n))  # tridiagonal dr_i/dp_j at fixed eps (upper, diagonal, lower)
-        band[0, 1:], band[1], band[2, :-1] = qr[:-1], L[:n] * da[:n] / dt + ql - np.r_[0.0, qr[:-1]], -ql[:-1]
+        band[0, 1:], band[1], band[2, :-1] = (
+            qr[:-1],
+            c0 * L[:n] * da[:n] / dt + ql - np.r_[0.0, qr[:-1]],
+            -ql[:-1],
+        )
         if axial:
             # dr_i/deps_m (m = i-1, i, i+1; n x (n+1)) through a and k, times deps/dp
             ae, ke = table("d_area", v, p), table("d_conductance", v, p)
-            e_diag = L[:n] * ae[:n] / dt + (qk - np.r_[0.0, qk[:-1]]) * ke[:n]
+            e_diag = c0 * L[:n] * ae[:n] / dt + (qk - np.r_[0.0, qk[:-1]]) * ke[:n]
             e_up = qk * ke[1:]  # dr_i/deps_i+1, i = 0..n-1
             e_low = -qk[:-1] * ke[: n - 1]  # dr_i/deps_i-1, i = 1..n-1
             band[1] += e_diag * c[:n]
@@ -594,6 +603,7 @@ class SliceRun:
         if resuming:
             arrays, meta = load_checkpoint(self.out, self.model)
             self.step, self.p, self.eps = int(meta["step"]), arrays["p"], arrays["eps"]
+            self.previous = (arrays["p_previous"], arrays["eps_previous"]) if self.step > 0 else None
             self.exit_flow, self.fluid_work = float(meta["exit_flow"]), float(meta["fluid_work"])
             self.closure_max = dict(meta["closure_max"])
             self.timers.total += float(meta["wall_time_s"])
@@ -603,6 +613,7 @@ class SliceRun:
             self.step, self.fluid_work = 0, 0.0
             self.p = np.zeros(len(self.stations.z))
             self.eps = np.zeros(len(self.stations.z))
+            self.previous = None
             self.exit_flow = 0.0
             self.closure_max: dict = {}
             self._record(0, 0.0)
@@ -637,9 +648,16 @@ class SliceRun:
         return table
 
     # ------------------------------------------------------------------ steps
-    def _flow(self, t0: float, dt: float, p: np.ndarray, eps: np.ndarray, level: int = 0):
-        """Pressures and axial strains at ``t0 + dt`` from ``(p, eps)`` at ``t0``, and the
-        Newton iterations; a step whose Newton fails is done as two half steps (up to
+    def _areas_before(self, t0: float, dt: float, previous) -> np.ndarray | None:
+        """The stations' areas at ``t0 - dt`` for BDF2 (None: backward Euler)."""
+        if previous is None or self.scene.numerics.time_scheme != "bdf2":
+            return None
+        return section_values(self.table, self.scene.top_displacement(t0 - dt), *previous, "area")
+
+    def _flow(self, t0: float, dt: float, p: np.ndarray, eps: np.ndarray, level: int = 0, previous=None):
+        """Pressures and axial strains at ``t0 + dt`` from ``(p, eps)`` at ``t0`` (and, for
+        BDF2, ``previous`` = ``(p, eps)`` at ``t0 - dt``), and the Newton iterations; a step
+        whose Newton fails is done as two half steps of backward Euler (up to
         :data:`MAX_SUBSTEP_LEVELS` times). The side-wall closure is checked on every
         (sub)step before its state is used."""
         scene = self.scene
@@ -656,6 +674,7 @@ class SliceRun:
                     dt,
                     scene.fluid.mu,
                     axial=GENERALIZED_PLANE_STRAIN,
+                    area_older=self._areas_before(t0, dt, previous),
                 )
                 if np.abs(p1).max() <= self.table.p[-1]:
                     break
@@ -694,13 +713,17 @@ class SliceRun:
         scene, dt = self.scene, self.scene.time_step
         t0 = self.step * dt
         v0, v1 = scene.top_displacement(t0), scene.top_displacement(t0 + dt)
+        p, eps, its = self._flow(t0, dt, self.p, self.eps, previous=self.previous)
+        # after _flow: a step may have enlarged the table
         area_old = section_values(self.table, v0, self.p, self.eps, "area")
-        p, eps, its = self._flow(t0, dt, self.p, self.eps)
         area_new = section_values(self.table, v1, p, eps, "area")
+        c0, history = rate_terms(
+            scene.numerics.time_scheme, area_old, self._areas_before(t0, dt, self.previous)
+        )
         L = self.stations.lengths
         self.fluid_work -= float(np.sum(L * 0.5 * (self.p + p) * (area_new - area_old)))
-        self.exit_flow = -float(np.sum(L * (area_new - area_old))) / dt
-        self.p, self.eps = p, eps
+        self.exit_flow = -float(np.sum(L * (c0 * area_new - history))) / dt
+        self.previous, self.p, self.eps = (self.p, self.eps), p, eps
         self.step += 1
         elapsed = time.perf_counter() - start
         self.timers.fluid += elapsed
@@ -749,7 +772,12 @@ class SliceRun:
         save_checkpoint(
             self.out,
             self.model,
-            {"p": self.p, "eps": self.eps},
+            {
+                "p": self.p,
+                "eps": self.eps,
+                "p_previous": (self.previous or (self.p, self.eps))[0],
+                "eps_previous": (self.previous or (self.p, self.eps))[1],
+            },
             {
                 "step": self.step,
                 "exit_flow": self.exit_flow,

@@ -19,8 +19,9 @@ from orchestrator.outputs.layout import CHECKPOINT_DIR, CHECKPOINT_FILE, CHECKPO
 
 _META = "meta"
 #: Bump when what a checkpoint holds changes: older checkpoints are refused, not misread.
-# 3: the solid keeps its nodal forces on every node; 4: quadratic hexes over two z layers
-CHECKPOINT_FORMAT = 4
+# 3: the solid keeps its nodal forces on every node; 4: quadratic hexes over two z layers;
+# 5: the slice model keeps the state one step back (BDF2)
+CHECKPOINT_FORMAT = 5
 
 
 class CheckpointError(Exception):

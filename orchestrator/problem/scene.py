@@ -28,6 +28,7 @@ from orchestrator.problem.geometry import GeometryConfig, cross_section
 from orchestrator.problem.units import to_si
 
 from .fields import SceneError, choice, choices_of, integer, quantity
+from .time_schemes import TIME_SCHEMES
 
 MESH_LEVELS = ("draft", "coarse", "medium", "fine")
 FIDELITIES = ("3d", "slice", "auto")
@@ -82,6 +83,12 @@ class NumericsConfig:
     )
     fidelity: str = choice("3d", FIDELITIES, doc="3d coupled run, slice model, or automatic")
     solid_dynamics: str = choice("quasi-static", SOLID_DYNAMICS, doc="solid time integration")
+    time_scheme: str = choice(
+        "euler",
+        TIME_SCHEMES,
+        doc="fluid time scheme: euler (first order) or bdf2 (second order; OpenFOAM backward, "
+        "the slice model's lubrication flow)",
+    )
     vtu_interval: int = integer(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
     tube_element: str = choice(
         "hex2", _solid_elements, doc="tube elements: hex1 trilinear, hexs2 20-node, hex2 27-node"
