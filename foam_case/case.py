@@ -30,6 +30,7 @@ __all__ = [
     "FoamCase",
     "open_case",
     "write_case",
+    "write_case_dicts",
     "write_control_dict",
     "write_field",
 ]
@@ -69,6 +70,14 @@ PRESSURE_SOLVERS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
             "solver": "GAMG",
             "smoother": "DICGaussSeidel",
             "agglomerator": "algebraicPair",
+            "nCellsInCoarsestLevel": 10,
+        },
+        # pairs the cells across the gap first: 11 iterations per solve with 8 cells
+        # across, but 108 / 286 / 1363 with 6 / 7 / 14 (bench/fluid.py, study accuracy)
+        "GAMG-faceAreaPair-DIC": {
+            "solver": "GAMG",
+            "smoother": "DIC",
+            "agglomerator": "faceAreaPair",
             "nCellsInCoarsestLevel": 10,
         },
         "PCG-DIC": {"solver": "PCG", "preconditioner": "DIC"},
@@ -416,6 +425,13 @@ def _dict_file(case_dir: Path, rel: str, body: dict) -> None:
     write_foam(case_dir / rel, FoamHeader("dictionary", name, folder), body)
 
 
+def write_case_dicts(case_dir: str | Path, config: CaseConfig) -> None:
+    """(Re)write the discretisation and solution settings (``system/fvSchemes``,
+    ``system/fvSolution``) of ``config``: a case written before runs on with them."""
+    _dict_file(Path(case_dir), "system/fvSchemes", _fv_schemes(config))
+    _dict_file(Path(case_dir), "system/fvSolution", _fv_solution(config))
+
+
 def _dynamic_mesh_dict(config: CaseConfig) -> dict:
     if not config.moving:
         return {"dynamicFvMesh": "staticFvMesh"}
@@ -468,8 +484,7 @@ def write_case(case_dir: str | Path, mesh: HexMesh, config: CaseConfig, overwrit
     _dict_file(case_dir, "constant/transportProperties", {"transportModel": "Newtonian", "nu": repr(nu)})
     _dict_file(case_dir, "constant/turbulenceProperties", {"simulationType": "laminar"})
     _dict_file(case_dir, "constant/dynamicMeshDict", _dynamic_mesh_dict(config))
-    _dict_file(case_dir, "system/fvSchemes", _fv_schemes(config))
-    _dict_file(case_dir, "system/fvSolution", _fv_solution(config))
+    write_case_dicts(case_dir, config)
     write_control_dict(case_dir, config, layout.INITIAL_TIME, config.dt, config.dt)
 
     bcs = _field_bcs(config)

@@ -18,6 +18,7 @@ from orchestrator.models.fsi import openfoam_run
 from orchestrator.outputs.history import read_history
 from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.problem.scene import load_scene
+from orchestrator.problem.time_schemes import history_rates
 
 pytestmark = pytest.mark.openfoam
 
@@ -50,14 +51,30 @@ def reference_run(tmp_path_factory):
 
 def test_mass_balance_exit_flow_equals_cavity_volume_loss(reference_run):
     """Incompressible fluid: exit flow rate at t_n+1 = -(V_n+1 - V_n)/dt (implicit Euler)
-    within 5e-5 of the peak flow rate, every step (measured 6.4e-6: what is left is the
-    interface's coupling residual, <= 1e-4 relative; 8x margin)."""
+    within 5e-5 of the peak flow rate, every step (measured 1.2e-5: the interface's
+    coupling residual, <= 1e-4 relative, and the pressure solves to 5 % of their initial
+    residual; 6.4e-6 with every pressure solve to 1e-9)."""
     h = read(reference_run)
     dt = np.diff(h["t"])
     loss = -np.diff(h["cavity_volume"]) / dt
     q = h["exit_flow_rate"][1:]
     assert np.all(q > 0)
     assert np.max(np.abs(q - loss)) < 5e-5 * q.max()
+
+
+def test_second_order_time_keeps_the_mass_balance_in_its_own_differences(tmp_path):
+    """``numerics.time_scheme = "bdf2"``: OpenFOAM's backward scheme moves the mesh with
+    BDF2 fluxes, so the exit flow equals the BDF2 rate of the cavity volume (its first step
+    backward Euler), within 5e-5 of the peak flow as with Euler (measured 3.5e-5); the
+    Euler difference of the same volumes misses it by more than 2 %."""
+    s = scene("numerics.time_scheme=bdf2")
+    openfoam_run(s, tmp_path).run(progress=False)
+    h = read(tmp_path)
+    q = h["exit_flow_rate"][1:]
+    loss = -history_rates("bdf2", h["cavity_volume"], s.time_step)
+    assert np.max(np.abs(q - loss)) < 5e-5 * q.max()
+    euler = -history_rates("euler", h["cavity_volume"], s.time_step)
+    assert np.max(np.abs(q - euler)) > 2e-2 * q.max()
 
 
 def test_the_default_quadratic_solid_keeps_the_balances_with_openfoam(tmp_path):
