@@ -125,16 +125,16 @@ class CaseConfig:
         Solve the momentum predictor.
     relax_u, relax_p : float
         Under-relaxation of U (equation) and p (field) in all but the final outer loop.
-        In a squeeze flow U at 1 converges faster: the SIMPLEC pressure equation needs no
-        relaxation, and a final loop that relaxes differently from the others undoes part
-        of their convergence.
+        In a squeeze flow with 4-8 cells across the half gap U at 1 converges a little
+        faster (its unrelaxed final loop then matches the others), but with 14 across
+        (the medium cavity) it diverges; 0.9 converges there in under 100 loops.
     outer_tolerance : float
         If > 0, stop the outer loops once p's normalised initial residual is below it
         (>= 0; 0: run all ``n_outer_correctors``). Right where the wall motion drives the
         flow, so that an error in U shows in p. Measured (bench/fluid.py, study
-        ``accuracy``; U at 1): at 1e-5 a squeeze step's centre pressure is within 2e-6
-        (2.3k-cell cavity) and 6e-5 (9.6k-cell box) of the step converged by 600 loops,
-        its exit flow within 1e-6, in 30-40 loops. Wrong for a flow the pressure drives:
+        ``accuracy``): at 1e-5 a squeeze step's centre pressure is within 3e-5
+        (2.3k-cell cavity) and 2e-4 (9.6k-cell box) of the step converged by 300-600
+        loops, its exit flow within 1e-5, in 30-40 loops. Wrong for a flow the pressure drives:
         the Poiseuille duct's p residual is below 1e-7 after 2 loops with its flow rate
         still 1.2 % low.
     pressure_rel_tol : float
