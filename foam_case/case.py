@@ -134,7 +134,7 @@ class CaseConfig:
         flow, so that an error in U shows in p. Measured (bench/fluid.py, study
         ``accuracy``): at 1e-5 a squeeze step's centre pressure is within 3e-5
         (2.3k-cell cavity) and 2e-4 (9.6k-cell box) of the step converged by 300-600
-        loops, its exit flow within 1e-5, in 30-40 loops. Wrong for a flow the pressure drives:
+        loops, its exit flow within 2e-5, in 30-40 loops. Wrong for a flow the pressure drives:
         the Poiseuille duct's p residual is below 1e-7 after 2 loops with its flow rate
         still 1.2 % low.
     pressure_rel_tol : float
