@@ -41,8 +41,9 @@ def fluid_config(scene: Scene) -> CaseConfig:
     """The OpenFOAM case settings a scene implies (fluid fields kept every vtu_interval steps).
 
     The outer loops stop on the pressure residual (the wall motion drives this flow), at
-    a tolerance that puts a step within 1e-4 of the fully converged step (see
-    :class:`foam_case.CaseConfig`; bench/fluid.py, study ``accuracy``).
+    a tolerance that puts a step's centre pressure within 3e-5 (the coarse cavity) to
+    2.3e-4 (a 9.6k-cell box) of the fully converged step's (see :class:`foam_case.CaseConfig`;
+    bench/fluid.py, study ``accuracy``).
     """
     return CaseConfig(
         fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),

@@ -477,8 +477,8 @@ def flow_step(
 
     Finite volumes: ``r_i = L_i (a_i - a_i^n) / dt + q_i - q_(i-1)`` with the segment flows
     ``q_s = -(k_s + k_s+1) / (2 mu) (p_s+1 - p_s) / h_s``. Given ``area_older`` (the areas
-    at t_n - dt), the rate is BDF2's ``(3 a_i - 4 a_i^n + a_i^(n-1)) / (2 dt)``. Nodes 0..N-1 are unknown (node N,
-    the exit, has p = 0). With ``axial`` the stations' axial strains follow from
+    at t_n - dt), the rate is BDF2's ``(3 a_i - 4 a_i^n + a_i^(n-1)) / (2 dt)``. Nodes
+    0..N-1 are unknown (node N, the exit, has p = 0). With ``axial`` the stations' axial strains follow from
     :func:`axial_strains` (else plane strain). Newton: the Jacobian is tridiagonal plus,
     through the axial strains, a rank-one term (Sherman-Morrison).
     Returns the pressures and axial strains (None: plane strain) of all nodes and the
