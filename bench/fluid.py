@@ -190,7 +190,7 @@ def measure_accuracy(cells: tuple[int, int, int], work: Path, repeat: int) -> li
             startup = _timed_run(case.case_dir, config, name, 0)[0]
             its = [r.iterations for r in solver_records(text) if r.field == "p"]
             row = AccuracyRow(
-                mesh_cells(cells),
+                int(np.prod(cells)),
                 label,
                 res.outer_loops,
                 startup,
@@ -202,10 +202,6 @@ def measure_accuracy(cells: tuple[int, int, int], work: Path, repeat: int) -> li
             if label not in best or row.step_s < best[label].step_s:
                 best[label] = row
     return list(best.values())
-
-
-def mesh_cells(cells: tuple[int, int, int]) -> int:
-    return int(np.prod(cells))
 
 
 def _accuracy_table(rows: list[AccuracyRow]) -> str:
