@@ -364,6 +364,7 @@ class StaticSolver:
         start_loads: Loads | None = None,
         t: float | None = None,
         factor_tag: object = "static",
+        guess: np.ndarray | None = None,
     ) -> tuple[SolidState, SolveInfo]:
         """Equilibrium under ``loads`` with ``u[fixed_dofs] = fixed_values`` (m).
 
@@ -377,6 +378,11 @@ class StaticSolver:
         step repeats the straight run's solves). On failure the increment is halved up to
         ``max_cuts`` times; a failed solve returns the last converged state with
         ``info.converged = False`` and ``info.load_factor < 1``.
+
+        ``guess`` (m, any shape of ``3 n`` values, its prescribed dofs at ``fixed_values``)
+        is a start for Newton under the full loads, e.g. the last coupling iterate of the same
+        step: the equilibrium is path-independent, so it changes the answer only within the
+        tolerance. If Newton fails from it, the solve starts over from ``state``.
         """
         t_start = time.perf_counter()
         o, eng = self.options, self.engine
@@ -388,6 +394,20 @@ class StaticSolver:
             raise ValueError(f"fixed_values must have {len(uD0)} entries (one per fixed dof)")
         c0, c1 = _as_combo(start_loads), _as_combo(loads)
         done, ds = 0.0, 1.0 / o.increments
+        if guess is not None:
+            g = np.asarray(guess, dtype=np.float64).ravel()
+            if g.shape != u.shape or not np.allclose(g[eng.fixed], uD1, rtol=0, atol=1e-14):
+                raise ValueError("guess must have 3 n values with its prescribed dofs at fixed_values")
+
+            def full(uu: np.ndarray, tangent: bool) -> _Sys:
+                return _Sys(*eng.assemble(uu, c1, tangent, info))
+
+            ok, u_new = eng.newton(g, uD1, full, info, tag=factor_tag)
+            info.increments += 1
+            if ok:
+                u, done = u_new, 1.0
+            else:
+                log.info("Newton from the guess failed; solving from the start state")
         while done < 1.0:
             s_to = min(1.0, done + ds)
             combo = _combo(c0, c1, s_to)
@@ -487,12 +507,16 @@ class DynamicSolver:
         loads: Loads | None = None,
         *,
         start_loads: Loads | None = None,
+        guess: np.ndarray | None = None,
     ) -> tuple[SolidState, SolveInfo]:
         """Advance ``state`` by ``dt`` (s) to ``u[fixed] = fixed_values`` and ``loads`` at ``t + dt``.
 
         ``start_loads`` are the loads at ``t`` (used by generalized-alpha at
         ``t + (1 - alpha_f) dt`` and for sub-steps); default: ``loads``. A step
         whose Newton iteration fails is split into halves (``max_cuts`` levels).
+        ``guess`` (m, ``3 n`` values) starts Newton at ``t + dt`` instead of ``u(t)``,
+        e.g. the last coupling iterate of the same step (its prescribed dofs are
+        overwritten by ``fixed_values``).
         """
         if not dt > 0:
             raise ValueError(f"dt = {dt!r}; valid: dt > 0")
@@ -503,7 +527,12 @@ class DynamicSolver:
         uD1 = uD0 if fixed_values is None else np.asarray(fixed_values, dtype=np.float64).ravel()
         c1 = _as_combo(loads)
         c0 = c1 if start_loads is None else _as_combo(start_loads)
-        out = self._advance(state, dt, uD0, uD1, c0, c1, info, 0)
+        start = None if guess is None else np.asarray(guess, dtype=np.float64).ravel().copy()
+        if start is not None:
+            if start.shape != u0.shape:
+                raise ValueError(f"guess must have {len(u0)} values (3 per node)")
+            start[self.fixed_dofs] = uD1
+        out = self._advance(state, dt, uD0, uD1, c0, c1, info, 0, start)
         info.t_total = time.perf_counter() - t_start
         if out is None:
             info.converged = False
@@ -515,7 +544,7 @@ class DynamicSolver:
         info.load_factor = 1.0
         return out, info
 
-    def _advance(self, state, dt, uD0, uD1, c0, c1, info, depth):
+    def _advance(self, state, dt, uD0, uD1, c0, c1, info, depth, start=None):
         am, af, beta, gamma = self.scheme.coefficients()
         un, vn, an = state.u.ravel(), state.v.ravel(), state.a.ravel()
         combo = _combo(c0, c1, 1 - af)
@@ -533,7 +562,7 @@ class DynamicSolver:
                 fd = fd + m_coef * self._m_fd
             return _Sys(r + inertia, ff, fd, valid, max(scale, float(np.linalg.norm(inertia))))
 
-        ok, u1 = eng.newton(un, uD1, system, info, tag=("dynamic", dt))
+        ok, u1 = eng.newton(un if start is None else start, uD1, system, info, tag=("dynamic", dt))
         info.increments += 1
         if ok:
             v1, a1 = self._kinematics(u1, un, vn, an, dt)

@@ -96,3 +96,29 @@ def test_quasi_static_sequence_backward_difference_velocity():
     assert s2.t == 0.02
     vy = s2.v.ravel()[face_dofs(P, 1, L)]
     assert np.allclose(vy, -2e-6 / 0.01, rtol=1e-12)
+
+
+def test_a_dynamic_step_from_a_guess_reaches_the_same_state():
+    """Generalized-alpha step of a compressed NH cube started from another solution at the step's end
+    (here: under a 1 % smaller top displacement, with its prescribed dofs reset by the solver) gives
+    the step from u(t)'s state within 1e-9 of max |u| and |v| (rtol 1e-10; measured 1.6e-14, 2 iterations
+    against 3)."""
+    from solid import DynamicSolver, NeoHookean, SolidModel
+    from solid.simple_meshes import box_mesh
+    from solid.verification import face_dofs
+
+    L = 1e-3
+    P, H = box_mesh(L, L, L, 2, 2, 2)
+    model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(10e6, 0.45, 1100.0)])
+    fixed = np.concatenate(
+        [face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0), face_dofs(P, 2, 0.0), face_dofs(P, 1, L)]
+    )
+    top = np.isin(fixed, face_dofs(P, 1, L))
+    solver = DynamicSolver(model, fixed, NewtonOptions(rtol=1e-10), DynamicOptions("generalized_alpha", 0.5))
+    s0 = SolidState.zeros(model.n_nodes)
+    near, _ = solver.step(s0, 1e-4, np.where(top, -0.0099 * L, 0.0))
+    plain, i_plain = solver.step(s0, 1e-4, np.where(top, -0.01 * L, 0.0))
+    warm, i_warm = solver.step(s0, 1e-4, np.where(top, -0.01 * L, 0.0), guess=near.u)
+    assert i_plain.converged and i_warm.converged
+    assert np.abs(warm.u - plain.u).max() <= 1e-9 * np.abs(plain.u).max()
+    assert np.abs(warm.v - plain.v).max() <= 1e-9 * np.abs(plain.v).max()

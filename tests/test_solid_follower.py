@@ -154,3 +154,52 @@ def test_automatic_increments_cut_and_failure_report():
     assert np.abs(got.u - ref.u).max() <= 2e-9 * np.abs(ref.u).max()
     bad = confined_compression(NeoHookean(G, 0.45), strain=1.5, n=2, options=NewtonOptions(max_cuts=3))
     assert not bad["info"].converged and bad["info"].load_factor < 1 and bad["info"].message
+
+
+def _pressed_cube():
+    """Nearly incompressible cube on rollers under a follower pressure on top: (model, fixed, values, loads(p))."""
+    model, fixed, fs = _cube(nu=0.4995)
+
+    def loads(p: float) -> Loads:
+        return Loads(pressures=(FollowerPressure(fs, np.full(fs.n_facets, p)),))
+
+    return model, fixed, np.zeros(len(fixed)), loads
+
+
+def test_a_guess_under_other_loads_reaches_the_same_equilibrium_in_fewer_iterations():
+    """A coupling iteration's solid solve: the same start state, loads 1 % larger. Started from the previous
+    iterate (``guess``), Newton reaches the equilibrium of the solve from the start state within
+    1e-9 of max |u| (both at rtol 1e-10; measured 1.4e-10) in fewer iterations (6 against 11), and the velocity
+    still comes from the start state (backward difference over the step, 1e-12)."""
+    model, fixed, values, loads = _pressed_cube()
+    opts = NewtonOptions(rtol=1e-10, modified=True)
+    s0 = SolidState.zeros(model.n_nodes)
+    dt = 1e-3
+    first, _ = StaticSolver(model, fixed, opts).solve(s0, values, loads(0.5e6), t=dt)
+    plain, i_plain = StaticSolver(model, fixed, opts).solve(s0, values, loads(0.505e6), t=dt)
+    warm, i_warm = StaticSolver(model, fixed, opts).solve(s0, values, loads(0.505e6), t=dt, guess=first.u)
+    assert i_plain.converged and i_warm.converged
+    assert np.abs(warm.u - plain.u).max() <= 1e-9 * np.abs(plain.u).max()
+    assert i_warm.total_iterations < i_plain.total_iterations
+    assert np.abs(warm.v - warm.u / dt).max() <= 1e-12 * np.abs(warm.v).max()
+
+
+def test_a_guess_newton_cannot_start_from_falls_back_to_the_start_state():
+    """A guess that inverts elements (the kernel refuses it): the solve starts over from the state and
+    gives the plain solve's answer (1e-9 of max |u|; measured: identical)."""
+    model, fixed, values, loads = _pressed_cube()
+    s0 = SolidState.zeros(model.n_nodes)
+    plain, _ = StaticSolver(model, fixed).solve(s0, values, loads(0.5e6))
+    bad = -3 * model.points  # every element turned inside out
+    bad.ravel()[fixed] = values
+    got, info = StaticSolver(model, fixed).solve(s0, values, loads(0.5e6), guess=bad)
+    assert info.converged
+    assert np.abs(got.u - plain.u).max() <= 1e-9 * np.abs(plain.u).max()
+
+
+def test_a_guess_off_the_prescribed_values_is_refused():
+    model, fixed, values, loads = _pressed_cube()
+    guess = np.zeros(model.ndof)
+    guess[fixed[0]] = 1e-6
+    with pytest.raises(ValueError, match="guess"):
+        StaticSolver(model, fixed).solve(SolidState.zeros(model.n_nodes), values, loads(1e5), guess=guess)

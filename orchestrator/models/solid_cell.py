@@ -179,9 +179,15 @@ class SolidCell:
         return values
 
     def solve(
-        self, state: SolidState, t: float, loads: Loads | None = None, start_loads: Loads | None = None
+        self,
+        state: SolidState,
+        t: float,
+        loads: Loads | None = None,
+        start_loads: Loads | None = None,
+        guess: SolidState | None = None,
     ) -> tuple[SolidState, SolveInfo]:
-        """Advance from ``state`` to time ``t`` under ``loads``.
+        """Advance from ``state`` to time ``t`` under ``loads``; Newton starts from ``guess``
+        (a solution at ``t`` under other loads, e.g. the step's last coupling iterate) if given.
 
         Raises
         ------
@@ -189,13 +195,22 @@ class SolidCell:
             If Newton does not converge (the message says where and how far it got).
         """
         values = self.fixed_values(t)
+        u_guess = None if guess is None else guess.u
         if isinstance(self.solver, DynamicSolver):
-            new, info = self.solver.step(state, t - state.t, values, loads, start_loads=start_loads)
+            new, info = self.solver.step(
+                state, t - state.t, values, loads, start_loads=start_loads, guess=u_guess
+            )
             new = new.replace(t=t)
         else:
             # A factorization is reused within a step only: a resumed run repeats the solves.
             new, info = self.solver.solve(
-                state, values, loads, start_loads=start_loads, t=t, factor_tag=("step", state.t)
+                state,
+                values,
+                loads,
+                start_loads=start_loads,
+                t=t,
+                factor_tag=("step", state.t),
+                guess=u_guess,
             )
         if not info.converged:
             raise SolidFailed(f"solid Newton failed at t = {t:.6g} s: {info.message}")
@@ -303,8 +318,12 @@ class CellSolid:
 
     def step(self, t_next: float, loads: FluidLoads) -> SolidStep:
         forces = self.nodal_forces(loads)
+        # The step's previous coupling iterate is a much closer Newton start than the step's
+        # start: its prescribed top already sits at t_next and its loads differ little.
+        trial = self._trial[0] if self._trial is not None else None
+        guess = trial if trial is not None and trial.t == t_next else None
         state, info = self.cell.solve(
-            self.state, t_next, self._loads(forces), start_loads=self._loads(self.forces)
+            self.state, t_next, self._loads(forces), start_loads=self._loads(self.forces), guess=guess
         )
         self._trial = (state, forces)
         return SolidStep(np.asarray(state.u[self.nodes]), info.total_iterations)
