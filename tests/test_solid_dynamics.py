@@ -44,23 +44,34 @@ def test_state_save_load_and_restart(tmp_path):
     assert np.abs(a.u - b.u).max() <= 1e-12 * np.abs(a.u).max()
 
 
+L = 1e-3
+
+
+def _cube_on_rollers(n: int):
+    """NH cube of side L (nu = 0.45, rho = 1100) on rollers, top face prescribed in y: (model, fixed, top mask)."""
+    from solid import NeoHookean, SolidModel
+    from solid.simple_meshes import box_mesh
+    from solid.verification import face_dofs
+
+    P, H = box_mesh(L, L, L, n, n, n)
+    model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(10e6, 0.45, 1100.0)])
+    fixed = np.concatenate(
+        [face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0), face_dofs(P, 2, 0.0), face_dofs(P, 1, L)]
+    )
+    return model, fixed, np.isin(fixed, face_dofs(P, 1, L))
+
+
 def test_slow_dynamic_loading_matches_static():
     """NH cube (1 mm, nu = 0.45, rho = 1100: fundamental period ~ 1.4e-5 s) on rollers, compressed 3 %
     by a prescribed top displacement ramped over 20 steps of 1 ms (>> period), generalized-alpha
     rho_inf = 0.5: the final state equals the static solution within 2e-5 (relative; the inertial lag
     is ~ (period / ramp time)^2 ~ 1e-6, measured 5.5e-6) and the top reaction including inertia
     matches the static reaction within 1e-4 (measured 3.4e-5)."""
-    from solid import DynamicSolver, NeoHookean, SolidModel, StaticSolver, reaction_force
-    from solid.simple_meshes import box_mesh
+    from solid import DynamicSolver, StaticSolver, reaction_force
     from solid.verification import face_dofs
 
-    L = 1e-3
-    P, H = box_mesh(L, L, L, 3, 3, 3)
-    model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(10e6, 0.45, 1100.0)])
-    fixed = np.concatenate(
-        [face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0), face_dofs(P, 2, 0.0), face_dofs(P, 1, L)]
-    )
-    top = np.isin(fixed, face_dofs(P, 1, L))
+    model, fixed, top = _cube_on_rollers(3)
+    P = model.points
     dyn = DynamicSolver(model, fixed, NewtonOptions(modified=True), DynamicOptions("generalized_alpha", 0.5))
     state = SolidState.zeros(model.n_nodes)
     n = 20
@@ -103,17 +114,9 @@ def test_a_dynamic_step_from_a_guess_reaches_the_same_state():
     (here: under a 1 % smaller top displacement, with its prescribed dofs reset by the solver) gives
     the step from u(t)'s state within 1e-9 of max |u| and |v| (rtol 1e-10; measured 1.6e-14, 2 iterations
     against 3)."""
-    from solid import DynamicSolver, NeoHookean, SolidModel
-    from solid.simple_meshes import box_mesh
-    from solid.verification import face_dofs
+    from solid import DynamicSolver
 
-    L = 1e-3
-    P, H = box_mesh(L, L, L, 2, 2, 2)
-    model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(10e6, 0.45, 1100.0)])
-    fixed = np.concatenate(
-        [face_dofs(P, 0, 0.0), face_dofs(P, 1, 0.0), face_dofs(P, 2, 0.0), face_dofs(P, 1, L)]
-    )
-    top = np.isin(fixed, face_dofs(P, 1, L))
+    model, fixed, top = _cube_on_rollers(2)
     solver = DynamicSolver(model, fixed, NewtonOptions(rtol=1e-10), DynamicOptions("generalized_alpha", 0.5))
     s0 = SolidState.zeros(model.n_nodes)
     near, _ = solver.step(s0, 1e-4, np.where(top, -0.0099 * L, 0.0))
