@@ -58,9 +58,6 @@ REFERENCE_LOOPS = 300
 #: settings of the accuracy study: CaseConfig fields over the defaults
 ACCURACY_SETTINGS: dict[str, dict] = {
     "before: 50 loops, PCG-DIC": {},
-    "p residual 1e-5, PCG-DIC, p 5 %, U tight": dict(
-        SQUEEZE_FLOW_LOOPS, pressure_rel_tol=0.05, velocity_rel_tol=0.0
-    ),
     "p residual 1e-5, PCG-DIC": dict(SQUEEZE_FLOW_LOOPS),
     "p residual 1e-5, GAMG-faceAreaPair": dict(SQUEEZE_FLOW_LOOPS, pressure_solver="GAMG-faceAreaPair-DIC"),
 }

@@ -145,13 +145,6 @@ class CaseConfig:
         motion has inverted end in a floating-point exception, not in the volume check
         after the run: use it with ``mesh_motion = "harmonic"``, whose meshes are checked
         before OpenFOAM runs (the orchestrator's setting).
-    velocity_rel_tol : float
-        Relative tolerance of every velocity solve, in [0, 1). With a fixed number of outer
-        loops a loose U solve lets the loop drift, so the default is 0; with ``outer_tolerance``
-        the exit test catches that drift. Measured on the coarse cavity's squeeze step (300-loop
-        reference): U 0.1 with p 0.4 stops after 78 loops instead of 72, with a third fewer
-        instructions (callgrind) and centre p / exit flux errors 2.5e-5 / 2.7e-4 against the
-        tight solves' 5.4e-5 / 4.7e-4.
     tolerance : float
         Absolute tolerance of the final pressure and velocity solves (> 0).
     max_iterations : int
@@ -200,7 +193,6 @@ class CaseConfig:
     relax_p: float = 1.0
     outer_tolerance: float = 0.0
     pressure_rel_tol: float = 0.0
-    velocity_rel_tol: float = 0.0
     tolerance: float = 1e-9
     max_iterations: int = 1000
     stall_residual: float = 1e-5
@@ -231,9 +223,8 @@ class CaseConfig:
                 raise ValueError(f"CaseConfig.{name} must be in (0, 1], got {getattr(self, name)}")
         if not (self.outer_tolerance >= 0):
             raise ValueError(f"CaseConfig.outer_tolerance must be >= 0, got {self.outer_tolerance}")
-        for name in ("pressure_rel_tol", "velocity_rel_tol"):
-            if not (0 <= getattr(self, name) < 1):
-                raise ValueError(f"CaseConfig.{name} must be in [0, 1), got {getattr(self, name)}")
+        if not (0 <= self.pressure_rel_tol < 1):
+            raise ValueError(f"CaseConfig.pressure_rel_tol must be in [0, 1), got {self.pressure_rel_tol}")
         for name in ("tolerance", "stall_residual"):
             if not (getattr(self, name) > 0):
                 raise ValueError(f"CaseConfig.{name} must be > 0, got {getattr(self, name)}")
@@ -338,11 +329,12 @@ def _fv_solution(config: CaseConfig) -> dict:
     base = dict(PRESSURE_SOLVERS[config.pressure_solver])
     cap = {"maxIter": config.max_iterations}
     p = {**base, "tolerance": config.tolerance, "relTol": config.pressure_rel_tol, **cap}
+    # U to full tolerance in every outer loop: a loose U solve lets the loop drift
     u_solver = {
         "solver": "PBiCGStab",
         "preconditioner": "DILU",
         "tolerance": config.tolerance,
-        "relTol": config.velocity_rel_tol,
+        "relTol": 0.0,
         **cap,
     }
     pcorr = {**p, "relTol": 0.0}  # the mesh-flux correction sets the step's volume balance

@@ -35,10 +35,10 @@ def _squeeze(points: np.ndarray, t: float) -> np.ndarray:
 
 def test_the_squeeze_step_stops_its_outer_loops_converged(tmp_path):
     """Fourth step of a squeeze (4 x 12 x 40 cells, rho 970 kg/m^3, mu 4.5 Pa s, dt = T/36).
-    With SQUEEZE_FLOW_LOOPS the centre pressure is within 3e-5 of the converged step
-    (measured 1.6e-5; the old fixed 50 loops: 6.4e-7), the exit flow within 4e-5 (measured
-    2.6e-5; with the pressure solved to 5 % and U tight, 7.0e-6 and 7.9e-6), in at most 35
-    loops (measured 31). The issue's bound is 1e-3."""
+    With SQUEEZE_FLOW_LOOPS the centre pressure is within 2e-5 of the converged step
+    (measured 6.8e-6; the old fixed 50 loops: 6.4e-7), the exit flow within 2e-5 (measured
+    8.0e-6, the pressure solves' 5 % relative tolerance), in at most 35 loops (measured 29).
+    The issue's bound is 1e-3."""
     mesh = box_mesh(A, B, L, 4, 12, 40)
     config = CaseConfig(FluidProperties(970.0, 4.5), dt=DT, mesh_motion="harmonic", **SQUEEZE_FLOW_LOOPS)
     case = write_case(tmp_path / "case", mesh, config)
@@ -55,11 +55,7 @@ def test_the_squeeze_step_stops_its_outer_loops_converged(tmp_path):
         r.resume(runner.time_name, 3)
         return r.step(runner.time, DT, _squeeze(wall, 4 * DT))
 
-    ref = step4(
-        replace(
-            config, n_outer_correctors=600, outer_tolerance=0.0, pressure_rel_tol=0.0, velocity_rel_tol=0.0
-        )
-    )
+    ref = step4(replace(config, n_outer_correctors=600, outer_tolerance=0.0, pressure_rel_tol=0.0))
     new = step4(config)
     old = step4(CaseConfig(config.fluid, dt=DT, mesh_motion="harmonic"))
     err = {
@@ -69,6 +65,6 @@ def test_the_squeeze_step_stops_its_outer_loops_converged(tmp_path):
         )
         for name, r in (("new", new), ("old", old))
     }
-    assert err["new"][0] < 3e-5
-    assert err["new"][1] < 4e-5
+    assert err["new"][0] < 2e-5
+    assert err["new"][1] < 2e-5
     assert new.outer_loops <= 35

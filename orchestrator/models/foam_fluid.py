@@ -30,12 +30,10 @@ log = logging.getLogger(__name__)
 
 #: Outer loops and pressure solves for the wall-driven cavity flow: loops until p's
 #: residual is 1e-5 (at most 100), U relaxed by 0.9 (unrelaxed diverges with 14 cells
-#: across the half gap, the medium cavity), pressure solves to 40 % and velocity solves to
-#: 10 % of their initial residual: the loops converge them anyway, with a third fewer
-#: instructions than 5 % / 0 (see CaseConfig; the harmonic motion's meshes are checked
-#: before each run).
+#: across the half gap, the medium cavity), pressure solves to 5 % of their initial
+#: residual (the harmonic motion's meshes are checked before each run, see CaseConfig).
 SQUEEZE_FLOW_LOOPS: dict[str, Any] = dict(
-    n_outer_correctors=100, outer_tolerance=1e-5, relax_u=0.9, pressure_rel_tol=0.4, velocity_rel_tol=0.1
+    n_outer_correctors=100, outer_tolerance=1e-5, relax_u=0.9, pressure_rel_tol=0.05
 )
 
 
