@@ -318,12 +318,11 @@ class CellSolid:
 
     def step(self, t_next: float, loads: FluidLoads) -> SolidStep:
         forces = self.nodal_forces(loads)
-        # The step's previous coupling iterate is a much closer Newton start than the step's
-        # start: its prescribed top already sits at t_next and its loads differ little.
-        trial = self._trial[0] if self._trial is not None else None
-        guess = trial if trial is not None and trial.t == t_next else None
+        # Newton starts from the step's start, not from the previous coupling iterate
+        # (`guess`): from the iterate the solid is 20 % cheaper, but the coupled draft run's
+        # mass balance measured 8.1e-5 of the peak flow against the test's 5e-5 (1.2e-5 here).
         state, info = self.cell.solve(
-            self.state, t_next, self._loads(forces), start_loads=self._loads(self.forces), guess=guess
+            self.state, t_next, self._loads(forces), start_loads=self._loads(self.forces)
         )
         self._trial = (state, forces)
         return SolidStep(np.asarray(state.u[self.nodes]), info.total_iterations)
