@@ -179,15 +179,9 @@ class SolidCell:
         return values
 
     def solve(
-        self,
-        state: SolidState,
-        t: float,
-        loads: Loads | None = None,
-        start_loads: Loads | None = None,
-        guess: SolidState | None = None,
+        self, state: SolidState, t: float, loads: Loads | None = None, start_loads: Loads | None = None
     ) -> tuple[SolidState, SolveInfo]:
-        """Advance from ``state`` to time ``t`` under ``loads``; Newton starts from ``guess``
-        (a solution at ``t`` under other loads, e.g. the step's last coupling iterate) if given.
+        """Advance from ``state`` to time ``t`` under ``loads``.
 
         Raises
         ------
@@ -195,22 +189,13 @@ class SolidCell:
             If Newton does not converge (the message says where and how far it got).
         """
         values = self.fixed_values(t)
-        u_guess = None if guess is None else guess.u
         if isinstance(self.solver, DynamicSolver):
-            new, info = self.solver.step(
-                state, t - state.t, values, loads, start_loads=start_loads, guess=u_guess
-            )
+            new, info = self.solver.step(state, t - state.t, values, loads, start_loads=start_loads)
             new = new.replace(t=t)
         else:
             # A factorization is reused within a step only: a resumed run repeats the solves.
             new, info = self.solver.solve(
-                state,
-                values,
-                loads,
-                start_loads=start_loads,
-                t=t,
-                factor_tag=("step", state.t),
-                guess=u_guess,
+                state, values, loads, start_loads=start_loads, t=t, factor_tag=("step", state.t)
             )
         if not info.converged:
             raise SolidFailed(f"solid Newton failed at t = {t:.6g} s: {info.message}")
@@ -319,8 +304,9 @@ class CellSolid:
     def step(self, t_next: float, loads: FluidLoads) -> SolidStep:
         forces = self.nodal_forces(loads)
         # Newton starts from the step's start, not from the previous coupling iterate
-        # (`guess`): from the iterate the solid is 20 % cheaper, but the coupled draft run's
-        # mass balance measured 8.1e-5 of the peak flow against the test's 5e-5 (1.2e-5 here).
+        # (StaticSolver.solve's `guess`): from the iterate the solid is 20 % cheaper, but the
+        # coupled draft run's mass balance measured 8.1e-5 of the peak flow against the
+        # test's 5e-5 (1.2e-5 from the start).
         state, info = self.cell.solve(
             self.state, t_next, self._loads(forces), start_loads=self._loads(self.forces)
         )
