@@ -179,9 +179,15 @@ class SolidCell:
         return values
 
     def solve(
-        self, state: SolidState, t: float, loads: Loads | None = None, start_loads: Loads | None = None
+        self,
+        state: SolidState,
+        t: float,
+        loads: Loads | None = None,
+        start_loads: Loads | None = None,
+        guess: np.ndarray | None = None,
     ) -> tuple[SolidState, SolveInfo]:
-        """Advance from ``state`` to time ``t`` under ``loads``.
+        """Advance from ``state`` to time ``t`` under ``loads``; Newton starts from ``guess``
+        (m, (n_nodes, 3); its prescribed dofs are set to their values at ``t``) if given.
 
         Raises
         ------
@@ -189,13 +195,24 @@ class SolidCell:
             If Newton does not converge (the message says where and how far it got).
         """
         values = self.fixed_values(t)
+        if guess is not None:
+            guess = np.array(guess, dtype=np.float64).ravel()
+            guess[self.fixed_dofs] = values
         if isinstance(self.solver, DynamicSolver):
-            new, info = self.solver.step(state, t - state.t, values, loads, start_loads=start_loads)
+            new, info = self.solver.step(
+                state, t - state.t, values, loads, start_loads=start_loads, guess=guess
+            )
             new = new.replace(t=t)
         else:
             # A factorization is reused within a step only: a resumed run repeats the solves.
             new, info = self.solver.solve(
-                state, values, loads, start_loads=start_loads, t=t, factor_tag=("step", state.t)
+                state,
+                values,
+                loads,
+                start_loads=start_loads,
+                t=t,
+                factor_tag=("step", state.t),
+                guess=guess,
             )
         if not info.converged:
             raise SolidFailed(f"solid Newton failed at t = {t:.6g} s: {info.message}")
@@ -303,15 +320,34 @@ class CellSolid:
 
     def step(self, t_next: float, loads: FluidLoads) -> SolidStep:
         forces = self.nodal_forces(loads)
-        # Newton starts from the step's start, not from the previous coupling iterate
-        # (StaticSolver.solve's `guess`): from the iterate the solid is 20 % cheaper, but the
-        # coupled draft run's mass balance measured 8.1e-5 of the peak flow against the
-        # test's 5e-5 (1.2e-5 from the start).
+        # Newton starts from the step's previous coupling iterate (its top already at t_next,
+        # its loads close) or, in a step's first iteration, from the state extrapolated
+        # along its velocity: either is much closer than the step's start, and the path to
+        # the prescribed top costs a second tangent.
+        trial = self._trial[0] if self._trial is not None else None
+        if trial is not None and trial.t == t_next:
+            guess = trial.u
+        else:
+            guess = self._extrapolated(t_next)
         state, info = self.cell.solve(
-            self.state, t_next, self._loads(forces), start_loads=self._loads(self.forces)
+            self.state, t_next, self._loads(forces), start_loads=self._loads(self.forces), guess=guess
         )
         self._trial = (state, forces)
         return SolidStep(np.asarray(state.u[self.nodes]), info.total_iterations)
+
+    def _extrapolated(self, t_next: float) -> np.ndarray | None:
+        """The accepted state moved along its velocity until the top reaches its value at
+        ``t_next`` (m), or None without a usable top velocity. From the state alone, so a
+        resumed run makes the same guess."""
+        s, cell = self.state, self.cell
+        v_top = float(s.v.ravel()[cell.top_dofs[0]])
+        d_next = cell.scene.top_displacement(t_next) - cell.scene.top_displacement(s.t)
+        if s.t <= 0 or abs(v_top) * (t_next - s.t) < 1e-3 * abs(cell.scene.amplitude):
+            return None
+        lead = d_next / v_top  # s: how long along the velocity the top takes to get there
+        if not 0 < lead <= 3 * (t_next - s.t):
+            return None
+        return s.u + lead * s.v
 
     def interface_work(self) -> float:
         if self._trial is None:
