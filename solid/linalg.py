@@ -23,10 +23,12 @@ log = logging.getLogger(__name__)
 
 try:  # pragma: no cover - import guard
     import pypardiso as _pypardiso
+    from pypardiso.pardiso_wrapper import PyPardisoError as _PardisoError
 
     _HAVE_PARDISO = True
 except Exception:  # noqa: BLE001 - any failure to import means: fall back
     _pypardiso = None
+    _PardisoError = RuntimeError
     _HAVE_PARDISO = False
 
 
@@ -124,7 +126,10 @@ class DofPattern:
         self.dmap[self.fixed] = np.arange(self.nd)
         t0 = time.perf_counter()
         kff, kfd = self._keys(edofs)
-        self.ff = _Block(_sorted_unique(kff[kff >= 0]), self.nf, self.nf)
+        # The whole diagonal is in the pattern, as PARDISO's symmetric types need (a free
+        # dof of no element, e.g. an orphan node, would otherwise leave a row empty).
+        diag = np.arange(self.nf, dtype=np.int64) * (self.nf + 1)
+        self.ff = _Block(_sorted_unique(np.concatenate([kff[kff >= 0], diag])), self.nf, self.nf)
         self.fd = _Block(_sorted_unique(kfd[kfd >= 0]), self.nf, self.nd)
         self.element_scatter = self.scatter_for(edofs, kff, kfd)
         self._cache: dict[int, _Scatter] = {}
@@ -169,9 +174,11 @@ class DofPattern:
 class LinearSolver:
     """Sparse direct solver for K_ff with a reused symbolic factorization.
 
-    Backends: ``"pardiso"`` (MKL PARDISO via pypardiso; mtype -2 symmetric
-    indefinite on the upper triangle, or 11 real unsymmetric), ``"scipy"``
-    (SuperLU ``splu``), ``"auto"`` (pardiso if importable).
+    Backends: ``"pardiso"`` (MKL PARDISO via pypardiso on the upper triangle when
+    symmetric: Cholesky, mtype 2, while the matrices are positive definite, as a stable
+    equilibrium's tangent is; from the first one that is not, symmetric indefinite, mtype
+    -2; or 11, real unsymmetric), ``"scipy"`` (SuperLU ``splu``), ``"auto"`` (pardiso if
+    importable).
     """
 
     def __init__(self, symmetric: bool = True, backend: str = "auto") -> None:
@@ -181,6 +188,8 @@ class LinearSolver:
             raise ValueError("linear solver backend 'pardiso' requested but pypardiso is not importable")
         self.backend = "pardiso" if (backend in ("auto", "pardiso") and _HAVE_PARDISO) else "scipy"
         self.symmetric = symmetric
+        #: PARDISO matrix type: 2 (Cholesky) until a matrix is indefinite, then -2; 11 unsymmetric
+        self.mtype = 2 if symmetric else 11
         self._ps = None
         self._analysed_for = None
         self._A = None
@@ -199,24 +208,37 @@ class LinearSolver:
         t0 = time.perf_counter()
         self._A = A
         if self.backend == "pardiso":
-            if self._ps is None:
-                self._ps = _new_pardiso(-2 if self.symmetric else 11)
-            b = np.zeros((A.shape[0], 1))
-            old = self._analysed_for
-            if old is None or not (
-                (old[0] is A.indptr and old[1] is A.indices)
-                or (np.array_equal(old[0], A.indptr) and np.array_equal(old[1], A.indices))
-            ):
-                self._ps.set_phase(11)  # symbolic analysis (ordering), once per pattern
-                self._ps._call_pardiso(A, b)
-                self._analysed_for = (A.indptr, A.indices)
-            self._ps.set_phase(22)
-            self._ps._call_pardiso(A, b)
+            try:
+                self._pardiso_factorize(A)
+            except _PardisoError as exc:
+                if self.mtype != 2 or "-4" not in str(exc):
+                    raise
+                # Cholesky met a non-positive pivot: the matrix is indefinite (a load
+                # stiffness, an unstable state); Bunch-Kaufman from now on.
+                log.info("K_ff is not positive definite: symmetric indefinite factorization")
+                self._ps.free_memory(everything=True)
+                self._ps, self._analysed_for, self.mtype = None, None, -2
+                self._pardiso_factorize(A)
         else:
             full = A + sp.triu(A, k=1).T if self.symmetric else A
             self._lu = spla.splu(full.tocsc())
         self.n_factor += 1
         self.t_factor += time.perf_counter() - t0
+
+    def _pardiso_factorize(self, A: sp.csr_matrix) -> None:
+        if self._ps is None:
+            self._ps = _new_pardiso(self.mtype)
+        b = np.zeros((A.shape[0], 1))
+        old = self._analysed_for
+        if old is None or not (
+            (old[0] is A.indptr and old[1] is A.indices)
+            or (np.array_equal(old[0], A.indptr) and np.array_equal(old[1], A.indices))
+        ):
+            self._ps.set_phase(11)  # symbolic analysis (ordering), once per pattern
+            self._ps._call_pardiso(A, b)
+            self._analysed_for = (A.indptr, A.indices)
+        self._ps.set_phase(22)
+        self._ps._call_pardiso(A, b)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """Solve with the stored factorization."""

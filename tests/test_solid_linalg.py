@@ -1,0 +1,50 @@
+"""The sparse direct solver: Cholesky while the tangent is positive definite, Bunch-Kaufman
+after, and the same solutions either way."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from solid.linalg import LinearSolver, pardiso_available
+
+pytestmark = pytest.mark.skipif(not pardiso_available(), reason="pypardiso not importable")
+
+
+def _laplacian(n: int, shift: float) -> sp.csr_matrix:
+    """Upper triangle of the 1D Dirichlet Laplacian minus ``shift`` I: positive definite for
+    shift < its smallest eigenvalue 2 - 2 cos(pi / (n + 1)), indefinite above."""
+    main = np.full(n, 2.0 - shift)
+    return sp.csr_matrix(sp.diags([main, -np.ones(n - 1)], [0, 1]))
+
+
+def _full(upper: sp.csr_matrix) -> sp.csr_matrix:
+    return (upper + sp.triu(upper, k=1).T).tocsr()
+
+
+def test_a_positive_definite_matrix_is_factored_by_cholesky_to_round_off():
+    A = _laplacian(200, 0.0)
+    b = np.linspace(1.0, 2.0, 200)
+    lin = LinearSolver(symmetric=True, backend="pardiso")
+    lin.factorize(A)
+    assert lin.mtype == 2
+    assert np.linalg.norm(_full(A) @ lin.solve(b) - b) <= 1e-10 * np.linalg.norm(b)
+
+
+def test_an_indefinite_matrix_switches_to_the_indefinite_factorization_for_good():
+    """Shifted past its third eigenvalue, the matrix has three negative ones: Cholesky fails,
+    the solver refactors it as symmetric indefinite and solves it to round-off (relative
+    1e-10 with condition number ~1e3 here), and stays indefinite for the next (definite)
+    matrix of the same pattern, which it also solves."""
+    n = 200
+    shift = 2 - 2 * np.cos(3.5 * np.pi / (n + 1))
+    b = np.linspace(1.0, 2.0, n)
+    lin = LinearSolver(symmetric=True, backend="pardiso")
+    lin.factorize(_laplacian(n, shift))
+    assert lin.mtype == -2
+    x = lin.solve(b)
+    assert np.linalg.norm(_full(_laplacian(n, shift)) @ x - b) <= 1e-10 * np.linalg.norm(b)
+    lin.factorize(_laplacian(n, 0.0))
+    assert lin.mtype == -2
+    assert np.linalg.norm(_full(_laplacian(n, 0.0)) @ lin.solve(b) - b) <= 1e-10 * np.linalg.norm(b)
