@@ -5,7 +5,8 @@ up-front feasibility check of ``run`` and ``sweep``, and its ``--out`` directory
 does any expensive work. Exit status: 0 done; 1 a run or a sweep point did not finish;
 2 bad input, with one line on stderr naming what is wrong (``invalid scene:`` the key, its
 value and the valid range; ``invalid sweep file:``; ``sweep:`` a sweep that cannot start,
-e.g. an unreachable scheduler; ``--out``/``run`` paths); 130 interrupted.
+e.g. an unreachable scheduler; ``--out``/``run`` paths; a ``converge`` option such as
+``--levels``, naming its valid values); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -241,6 +242,83 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if outcome.failed else 0
 
 
+def cmd_converge(args: argparse.Namespace) -> int:
+    from orchestrator.workflows.converge import (
+        DEFAULT_LEVELS,
+        DEFAULT_STEPS,
+        PLOT_FILE,
+        REPORT_JSON,
+        REPORT_MD,
+        build_ladder,
+        converge,
+        ladder_sweep,
+        parse_levels,
+        parse_steps,
+    )
+    from orchestrator.workflows.sweep import POINTS_DIR
+
+    if args.workers is not None and args.scheduler:
+        raise CommandError(
+            "converge: give --workers N or --scheduler ADDRESS, not both (on Dask the "
+            "workers' threads set how many points run at once)"
+        )
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers {args.workers}: must be >= 1")
+    for text in args.overrides:
+        key = text.partition("=")[0].strip()
+        if key in ("numerics.mesh", "numerics.steps_per_cycle"):
+            raise CommandError(f"--set {text}: the ladder sets {key}; give --levels or --steps instead")
+    levels = parse_levels(args.levels or ",".join(DEFAULT_LEVELS))
+    steps = parse_steps(args.steps or ",".join(map(str, DEFAULT_STEPS)))
+    check_out_dir(args.out)
+    ladder = build_ladder(load_scene(args.scene, args.overrides), levels, steps, args.fidelity)
+    sweep = ladder_sweep(ladder)
+    where = f"as Dask tasks on {args.scheduler}" if args.scheduler else f"{args.workers or 1} at a time"
+    print(
+        f"converge {ladder.scene.name} ({ladder.model} model): mesh {','.join(ladder.levels)} at "
+        f"{ladder.steps[-1]} steps per cycle, time {','.join(map(str, ladder.steps))} on "
+        f"{ladder.levels[-1]}; {len(sweep.points)} points, all valid; runs in {args.out / POINTS_DIR}/<id>, {where}"
+    )
+    for warning in ladder.warnings:
+        log.warning("%s", warning)
+    try:
+        outcome, result = converge(
+            ladder,
+            args.out,
+            workers=args.workers or 1,
+            scheduler=args.scheduler,
+            progress=not args.quiet,
+            sweep=sweep,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"macfsi: converge interrupted; {args.out / 'results.csv'} holds the points done so "
+            "far; rerun the same command to continue",
+            file=sys.stderr,
+        )
+        return 130
+    for q in result.quantities.values():
+        c = q.combined
+        studies = "; ".join(
+            f"{name}: {est.status}, p = {est.observed_order:.3g}, U = {est.uncertainty:.3g}"
+            for name, est in (("mesh", q.mesh), ("time", q.time))
+            if est is not None
+        )
+        if c is not None:
+            print(
+                f"{q.label} = {c.value:.5g} +- {c.uncertainty:.3g} ({100 * c.relative:.3g} %), "
+                f"extrapolated {c.extrapolated:.5g} ({studies})"
+            )
+        else:
+            print(f"{q.label}: no combined estimate ({studies or 'no study'})")
+    print(
+        f"{len(outcome.ran)} points run, {len(outcome.skipped)} already finished, "
+        f"{len(outcome.failed)} not finished{': ' + ', '.join(outcome.failed) if outcome.failed else ''}"
+    )
+    print(f"report: {args.out / REPORT_MD}, {args.out / REPORT_JSON}, {args.out / PLOT_FILE}")
+    return 1 if outcome.failed else 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from orchestrator.workflows.report import REPORT_JSON, REPORT_MD, ReportError, write_report
 
@@ -304,6 +382,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 
+    p = sub.add_parser(
+        "converge",
+        help="mesh and time ladders of a scene: observed orders, extrapolated values, GCI bands",
+    )
+    _scene_args(p)
+    p.add_argument("--out", type=Path, required=True, help="ladder directory (rerun to resume)")
+    p.add_argument(
+        "--levels",
+        help="mesh levels coarse to fine, comma-separated (default coarse,medium,fine; "
+        "draft is outside their refinement family)",
+    )
+    p.add_argument("--steps", help="steps per cycle, increasing (default 18,36,72)")
+    p.add_argument(
+        "--fidelity", metavar="3d|slice", help="the model (default: the scene's; auto resolved once)"
+    )
+    p.add_argument("--workers", type=int, help="points run at a time (default 1)")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the points on the Dask cluster of this scheduler instead of the local pool",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_converge)
+
     p = sub.add_parser("report", help="similarity checks, plots and tables of a sweep directory")
     p.add_argument("dir", type=Path, help="sweep directory (made by macfsi sweep)")
     p.add_argument(
@@ -322,10 +424,13 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )
     from orchestrator.outputs.checkpoint import CheckpointError
+    from orchestrator.workflows.converge import ConvergeError
     from orchestrator.workflows.sweep import SweepError, SweepFileError
 
     try:
         return args.func(args)
+    except ConvergeError as exc:
+        message = str(exc)
     except SceneError as exc:
         message = f"invalid scene: {exc}"
     except SweepFileError as exc:
