@@ -229,6 +229,11 @@ def build_ladder(
         log.info("numerics.fidelity = auto: the ladder runs the %s model", scene.numerics.fidelity)
     elif fidelity is not None:
         scene = dataclasses.replace(scene, numerics=dataclasses.replace(scene.numerics, fidelity=fidelity))
+    if scene.numerics.time_scheme not in TIME_ORDERS:  # a scheme added without its order here
+        raise ConvergeError(
+            f"numerics.time_scheme = {scene.numerics.time_scheme!r}: no formal order known "
+            f"(known: {', '.join(TIME_ORDERS)})"
+        )
     warnings = []
     stray = outside_family(levels)
     if stray:
