@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import os
 import time
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -175,10 +176,11 @@ class LinearSolver:
     """Sparse direct solver for K_ff with a reused symbolic factorization.
 
     Backends: ``"pardiso"`` (MKL PARDISO via pypardiso on the upper triangle when
-    symmetric: Cholesky, mtype 2, while the matrices are positive definite, as a stable
-    equilibrium's tangent is; from the first one that is not, symmetric indefinite, mtype
-    -2; or 11, real unsymmetric), ``"scipy"`` (SuperLU ``splu``), ``"auto"`` (pardiso if
-    importable).
+    symmetric: Cholesky, mtype 2, for a positive definite matrix, as a stable
+    equilibrium's tangent is, else symmetric indefinite, mtype -2; or 11, real
+    unsymmetric), ``"scipy"`` (SuperLU ``splu``), ``"auto"`` (pardiso if importable).
+    Which factorization a matrix gets depends on that matrix alone, so a resumed run
+    repeats the straight run's arithmetic.
     """
 
     def __init__(self, symmetric: bool = True, backend: str = "auto") -> None:
@@ -188,10 +190,10 @@ class LinearSolver:
             raise ValueError("linear solver backend 'pardiso' requested but pypardiso is not importable")
         self.backend = "pardiso" if (backend in ("auto", "pardiso") and _HAVE_PARDISO) else "scipy"
         self.symmetric = symmetric
-        #: PARDISO matrix type: 2 (Cholesky) until a matrix is indefinite, then -2; 11 unsymmetric
+        #: PARDISO matrix type of the stored factorization: 2 or -2 (symmetric), 11
         self.mtype = 2 if symmetric else 11
-        self._ps = None
-        self._analysed_for = None
+        self._ps: dict[int, Any] = {}  # one PARDISO handle per matrix type, each analysed once
+        self._analysed_for: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._A = None
         self._lu = None
         self.t_factor = 0.0
@@ -208,37 +210,40 @@ class LinearSolver:
         t0 = time.perf_counter()
         self._A = A
         if self.backend == "pardiso":
-            try:
-                self._pardiso_factorize(A)
-            except _PardisoError as exc:
-                if self.mtype != 2 or "-4" not in str(exc):
-                    raise
-                # Cholesky met a non-positive pivot: the matrix is indefinite (a load
-                # stiffness, an unstable state); Bunch-Kaufman from now on.
-                log.info("K_ff is not positive definite: symmetric indefinite factorization")
-                self._ps.free_memory(everything=True)
-                self._ps, self._analysed_for, self.mtype = None, None, -2
-                self._pardiso_factorize(A)
+            if not self.symmetric:
+                self._pardiso_factorize(A, 11)
+            else:
+                try:
+                    self._pardiso_factorize(A, 2)
+                except _PardisoError as exc:
+                    if "-4" not in str(exc):
+                        raise
+                    # Cholesky met a non-positive pivot: the matrix is indefinite (a load
+                    # stiffness, a pressure much larger than the shear modulus).
+                    log.debug("K_ff is not positive definite: symmetric indefinite factorization")
+                    self._pardiso_factorize(A, -2)
         else:
             full = A + sp.triu(A, k=1).T if self.symmetric else A
             self._lu = spla.splu(full.tocsc())
         self.n_factor += 1
         self.t_factor += time.perf_counter() - t0
 
-    def _pardiso_factorize(self, A: sp.csr_matrix) -> None:
-        if self._ps is None:
-            self._ps = _new_pardiso(self.mtype)
+    def _pardiso_factorize(self, A: sp.csr_matrix, mtype: int) -> None:
+        self.mtype = mtype
+        ps = self._ps.get(mtype)
+        if ps is None:
+            ps = self._ps[mtype] = _new_pardiso(mtype)
         b = np.zeros((A.shape[0], 1))
-        old = self._analysed_for
+        old = self._analysed_for.get(mtype)
         if old is None or not (
             (old[0] is A.indptr and old[1] is A.indices)
             or (np.array_equal(old[0], A.indptr) and np.array_equal(old[1], A.indices))
         ):
-            self._ps.set_phase(11)  # symbolic analysis (ordering), once per pattern
-            self._ps._call_pardiso(A, b)
-            self._analysed_for = (A.indptr, A.indices)
-        self._ps.set_phase(22)
-        self._ps._call_pardiso(A, b)
+            ps.set_phase(11)  # symbolic analysis (ordering), once per pattern
+            ps._call_pardiso(A, b)
+            self._analysed_for[mtype] = (A.indptr, A.indices)
+        ps.set_phase(22)
+        ps._call_pardiso(A, b)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """Solve with the stored factorization."""
@@ -246,8 +251,9 @@ class LinearSolver:
             raise RuntimeError("solve() before factorize()")
         t0 = time.perf_counter()
         if self.backend == "pardiso":
-            self._ps.set_phase(33)
-            x = self._ps._call_pardiso(self._A, np.asfortranarray(b.reshape(-1, 1))).ravel()
+            ps = self._ps[self.mtype]
+            ps.set_phase(33)
+            x = ps._call_pardiso(self._A, np.asfortranarray(b.reshape(-1, 1))).ravel()
         else:
             x = self._lu.solve(b)
         self.t_solve += time.perf_counter() - t0
@@ -255,7 +261,7 @@ class LinearSolver:
 
     def release(self) -> None:
         """Free the factorization memory."""
-        if self._ps is not None:
-            self._ps.free_memory(everything=True)
-            self._analysed_for = None
+        for ps in self._ps.values():
+            ps.free_memory(everything=True)
+        self._analysed_for = {}
         self._A = self._lu = None

@@ -287,9 +287,12 @@ def test_a_folded_cell_corner_is_an_inverted_cell(draft_runner):
 
 #: Balances of the short runs below, a few times the worst measured on the draft mesh:
 #: work 2.6e-4 (8 steps per cycle; 1.3e-4 at 12, <= 5.5e-5 in the quarter cycles), exit
-#: flow against volume loss 1.9e-5 of the peak flow (12 steps), loop-area energy balance
-#: 1.1e-4 of the input (8 steps).
-WORK_BALANCE, FLOW_BALANCE, LOOP_BALANCE = 1e-3, 1e-4, 5e-4
+#: flow against volume loss 1.9e-5 of the peak flow (12 steps) with the solid's Newton from
+#: each step's start, 1.24e-4 from the previous coupling iterate: the interface converged
+#: to 1e-4 of its size allows a volume-rate error of about 2e-4 x steps per cycle / 2 pi
+#: (3.8e-4 at 12 steps) on top of the fluid's floor (test_fsi.MASS_BALANCE); loop-area
+#: energy balance 1.1e-4 of the input (8 steps).
+WORK_BALANCE, FLOW_BALANCE, LOOP_BALANCE = 1e-3, 5e-4, 5e-4
 #: The slow runs were not re-measured when the bounds above were tightened: their old bounds.
 SLOW_BALANCES = dict(work=0.03, flow=0.01)
 

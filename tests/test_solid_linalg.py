@@ -32,11 +32,12 @@ def test_a_positive_definite_matrix_is_factored_by_cholesky_to_round_off():
     assert np.linalg.norm(_full(A) @ lin.solve(b) - b) <= 1e-10 * np.linalg.norm(b)
 
 
-def test_an_indefinite_matrix_switches_to_the_indefinite_factorization_for_good():
+def test_an_indefinite_matrix_gets_the_indefinite_factorization_and_the_next_definite_one_cholesky():
     """Shifted past its third eigenvalue, the matrix has three negative ones: Cholesky fails,
-    the solver refactors it as symmetric indefinite and solves it to round-off (relative
-    1e-10 with condition number ~1e3 here), and stays indefinite for the next (definite)
-    matrix of the same pattern, which it also solves."""
+    the solver factors it as symmetric indefinite and solves it to round-off (relative
+    1e-10 with condition number ~1e3 here). The next, definite, matrix of the same pattern
+    gets Cholesky again with the identical solution a fresh solver gives (the choice depends
+    on the matrix alone, so a resumed run repeats the straight run's arithmetic)."""
     n = 200
     shift = 2 - 2 * np.cos(3.5 * np.pi / (n + 1))
     b = np.linspace(1.0, 2.0, n)
@@ -46,5 +47,7 @@ def test_an_indefinite_matrix_switches_to_the_indefinite_factorization_for_good(
     x = lin.solve(b)
     assert np.linalg.norm(_full(_laplacian(n, shift)) @ x - b) <= 1e-10 * np.linalg.norm(b)
     lin.factorize(_laplacian(n, 0.0))
-    assert lin.mtype == -2
-    assert np.linalg.norm(_full(_laplacian(n, 0.0)) @ lin.solve(b) - b) <= 1e-10 * np.linalg.norm(b)
+    assert lin.mtype == 2
+    fresh = LinearSolver(symmetric=True, backend="pardiso")
+    fresh.factorize(_laplacian(n, 0.0))
+    np.testing.assert_array_equal(lin.solve(b), fresh.solve(b))
