@@ -216,7 +216,7 @@ class LinearSolver:
                 try:
                     self._pardiso_factorize(A, 2)
                 except _PardisoError as exc:
-                    if "-4" not in str(exc):
+                    if getattr(exc, "value", None) != -4:  # -4: zero or negative pivot
                         raise
                     # Cholesky met a non-positive pivot: the matrix is indefinite (a load
                     # stiffness, a pressure much larger than the shear modulus).

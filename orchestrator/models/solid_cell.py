@@ -340,10 +340,12 @@ class CellSolid:
         ``t_next`` (m), or None without a usable top velocity. From the state alone, so a
         resumed run makes the same guess."""
         s, cell = self.state, self.cell
-        v_top = float(s.v.ravel()[cell.top_dofs[0]])
-        d_next = cell.scene.top_displacement(t_next) - cell.scene.top_displacement(s.t)
-        if s.t <= 0 or abs(v_top) * (t_next - s.t) < 1e-3 * abs(cell.scene.amplitude):
+        if s.t <= 0:
             return None
+        v_top = float(s.v.ravel()[cell.top_dofs[0]])
+        if abs(v_top) * (t_next - s.t) < 1e-3 * abs(cell.scene.amplitude):
+            return None
+        d_next = cell.scene.top_displacement(t_next) - cell.scene.top_displacement(s.t)
         lead = d_next / v_top  # s: how long along the velocity the top takes to get there
         if not 0 < lead <= 3 * (t_next - s.t):
             return None

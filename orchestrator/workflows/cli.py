@@ -18,10 +18,14 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from orchestrator.coupling.participants import ParticipantError
 from orchestrator.outputs.layout import SUMMARY_FILE
 from orchestrator.problem.scene import Scene, SceneError, describe_keys, load_scene
+
+if TYPE_CHECKING:  # sweep pulls in the pool and Dask: imported where a command needs it
+    from orchestrator.workflows.sweep import SweepOutcome
 
 log = logging.getLogger("macfsi")
 
@@ -213,6 +217,25 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _interrupted(command: str, out: Path) -> int:
+    """Say where a sweep-machinery command left its results after Ctrl-C; exit status 130."""
+    print(
+        f"macfsi: {command} interrupted; {out / 'results.csv'} holds the points done so "
+        "far; rerun the same command to continue",
+        file=sys.stderr,
+    )
+    return 130
+
+
+def _outcome_line(outcome: SweepOutcome) -> str:
+    """One line on what a sweep-machinery run did (its points run, skipped, not finished)."""
+    failed = f": {', '.join(outcome.failed)}" if outcome.failed else ""
+    return (
+        f"{len(outcome.ran)} points run, {len(outcome.skipped)} already finished, "
+        f"{len(outcome.failed)} not finished{failed}"
+    )
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from orchestrator.workflows.sweep import POINTS_DIR, load_sweep, run_sweep
 
@@ -228,16 +251,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             sweep, args.out, workers=args.workers, progress=not args.quiet, scheduler=args.scheduler
         )
     except KeyboardInterrupt:
-        print(
-            f"macfsi: sweep interrupted; {args.out / 'results.csv'} holds the points done so "
-            "far; rerun the same command to continue",
-            file=sys.stderr,
-        )
-        return 130
-    print(
-        f"{len(outcome.ran)} points run, {len(outcome.skipped)} already finished, "
-        f"{len(outcome.failed)} not finished{': ' + ', '.join(outcome.failed) if outcome.failed else ''}"
-    )
+        return _interrupted("sweep", args.out)
+    print(_outcome_line(outcome))
     print(f"results: {outcome.results_path}")
     return 1 if outcome.failed else 0
 
@@ -291,12 +306,7 @@ def cmd_converge(args: argparse.Namespace) -> int:
             sweep=sweep,
         )
     except KeyboardInterrupt:
-        print(
-            f"macfsi: converge interrupted; {args.out / 'results.csv'} holds the points done so "
-            "far; rerun the same command to continue",
-            file=sys.stderr,
-        )
-        return 130
+        return _interrupted("converge", args.out)
     for q in result.quantities.values():
         c = q.combined
         studies = "; ".join(
@@ -311,10 +321,7 @@ def cmd_converge(args: argparse.Namespace) -> int:
             )
         else:
             print(f"{q.label}: no combined estimate ({studies or 'no study'})")
-    print(
-        f"{len(outcome.ran)} points run, {len(outcome.skipped)} already finished, "
-        f"{len(outcome.failed)} not finished{': ' + ', '.join(outcome.failed) if outcome.failed else ''}"
-    )
+    print(_outcome_line(outcome))
     print(f"report: {args.out / REPORT_MD}, {args.out / REPORT_JSON}, {args.out / PLOT_FILE}")
     return 1 if outcome.failed else 0
 
