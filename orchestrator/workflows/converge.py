@@ -58,6 +58,7 @@ from orchestrator.workflows.sweep import (
     Sweep,
     SweepOutcome,
     SweepPoint,
+    check_feasible,
     resolve_point,
     run_point,
     run_sweep,
@@ -266,12 +267,7 @@ def ladder_sweep(ladder: Ladder, check: bool = True) -> Sweep:
             raise SceneError(f"point {pid}: {exc}") from None
         points.append(SweepPoint(pid, params, scene))
     if check:
-        from orchestrator.models.feasibility import FeasibilityCheck
-
-        checker = FeasibilityCheck()
-        checker.prepare(p.scene for p in points)  # one dry ramp per level
-        for p in points:
-            checker.check(p.scene)
+        check_feasible(points, SceneError)  # one dry ramp per level
     return Sweep(
         path=Path(f"{ladder.scene.name}.toml"),
         name=f"{ladder.scene.name}-converge",

@@ -297,12 +297,13 @@ def load_sweep(path: str | Path, check: bool = True) -> Sweep:
             raise SweepFileError(f"{_point_text(pid, params)}: {exc}") from None
         points.append(SweepPoint(pid, params, scene))
     if check:
-        _check_feasible(points)
+        check_feasible(points)
     return Sweep(path, name, keys, fixed, tuple(points))
 
 
-def _check_feasible(points: list[SweepPoint]) -> None:
-    """Refuse the sweep at its first point whose dry section cannot reach its peak."""
+def check_feasible(points: list[SweepPoint], error: type[Exception] = SweepFileError) -> None:
+    """Refuse the points at the first whose dry section cannot reach its peak (``error``
+    names it and counts the others refused)."""
     from orchestrator.models.feasibility import FeasibilityCheck, InfeasibleScene
 
     checker = FeasibilityCheck()
@@ -316,7 +317,7 @@ def _check_feasible(points: list[SweepPoint]) -> None:
     if refused:
         p, exc = refused[0]
         more = f" ({len(refused) - 1} more points likewise)" if len(refused) > 1 else ""
-        raise SweepFileError(f"{_point_text(p.id, p.params)}: {exc}{more}")
+        raise error(f"{_point_text(p.id, p.params)}: {exc}{more}")
 
 
 # ---------------------------------------------------------------------- files
