@@ -23,7 +23,7 @@ from .errors import (
     StepNotRunError,
 )
 from .mesh import HexMesh, PolyMesh, box_mesh
-from .runner import FoamRunner, StepResult
+from .runner import FoamRunner, StepResult, read_cell_field, time_directories
 from .units import FluidProperties
 
 __all__ = [
@@ -43,5 +43,7 @@ __all__ = [
     "StepNotRunError",
     "StepResult",
     "box_mesh",
+    "read_cell_field",
+    "time_directories",
     "write_case",
 ]

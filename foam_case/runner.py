@@ -138,6 +138,27 @@ def _time_dirs(case_dir: Path) -> dict[str, float]:
     return out
 
 
+def time_directories(case_dir: str | Path) -> dict[str, float]:
+    """A case's time directory names and their times (s)."""
+    return _time_dirs(Path(case_dir))
+
+
+def read_cell_field(case_dir: str | Path, time_name: str, name: str, n_cells: int) -> np.ndarray:
+    """A volume field's cell values at a time directory: (n_cells,) or (n_cells, 3).
+
+    Raises
+    ------
+    MissingOutputError
+        The field is not in that time directory.
+    """
+    path = Path(case_dir) / time_name / name
+    if not path.exists():
+        raise MissingOutputError(f"{path} does not exist", Path(case_dir), None)
+    f = read_foam(path)
+    width = 3 if "vector" in f.header.cls.lower() else 1
+    return np.array(_internal(f.body, n_cells, width), dtype=float)
+
+
 def _internal(field_body: dict, n: int, width: int) -> np.ndarray:
     """internalField as an array, expanding ``uniform``."""
     v = field_body["internalField"]

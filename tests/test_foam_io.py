@@ -8,7 +8,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from foam_case import layout
+from foam_case import MissingOutputError, layout
 from foam_case.foamfile import (
     Dimensions,
     FaceList,
@@ -225,3 +225,32 @@ def test_facelist_rejects_non_quads():
     faces = FaceList(np.array([0, 3, 7]), np.arange(7))
     with pytest.raises(ValueError, match="not every face"):
         faces.as_quads()
+
+
+@pytest.mark.parametrize("fmt", ["ascii", "binary"])
+def test_cell_fields_are_read_back_from_a_time_directory(tmp_path, fmt):
+    """read_cell_field: a non-uniform scalar and vector field exactly, a uniform one
+    expanded to every cell; time_directories: the numeric directories and their times."""
+    from foam_case import read_cell_field, time_directories
+
+    p, u = np.linspace(-1.5, 2.5, 4), np.arange(12.0).reshape(4, 3) / 7
+    for name, cls, values in (("p", "volScalarField", p), ("U", "volVectorField", u)):
+        body = {
+            "dimensions": Dimensions((0, 2, -2, 0, 0, 0, 0)),
+            "internalField": values,
+            "boundaryField": {},
+        }
+        write_foam(tmp_path / "0.0125" / name, FoamHeader(cls, name, "0.0125", fmt), body)
+    body = {
+        "dimensions": Dimensions((0, 2, -2, 0, 0, 0, 0)),
+        "internalField": Uniform(3.0),
+        "boundaryField": {},
+    }
+    write_foam(tmp_path / "0" / "p", FoamHeader("volScalarField", "p", "0", fmt), body)
+    (tmp_path / "constant").mkdir()
+    assert time_directories(tmp_path) == {"0.0125": 0.0125, "0": 0.0}
+    np.testing.assert_array_equal(read_cell_field(tmp_path, "0.0125", "p", 4), p)
+    np.testing.assert_array_equal(read_cell_field(tmp_path, "0.0125", "U", 4), u)
+    np.testing.assert_array_equal(read_cell_field(tmp_path, "0", "p", 4), np.full(4, 3.0))
+    with pytest.raises(MissingOutputError, match="0.0125/T does not exist"):
+        read_cell_field(tmp_path, "0.0125", "T", 4)

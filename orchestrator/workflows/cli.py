@@ -326,6 +326,72 @@ def cmd_converge(args: argparse.Namespace) -> int:
     return 1 if outcome.failed else 0
 
 
+def default_regression_set() -> Path:
+    """``cases/regression`` of the working directory, else of the repository macfsi runs from."""
+    from orchestrator.workflows.regress import SET_FILE
+
+    here = Path("cases") / "regression"
+    if (here / SET_FILE).exists():
+        return here
+    return Path(__file__).resolve().parents[2] / "cases" / "regression"
+
+
+def cmd_regress(args: argparse.Namespace) -> int:
+    from orchestrator.workflows.regress import (
+        REPORT_MD,
+        REPORT_XML,
+        case_table_text,
+        load_set,
+        regress,
+        table_text,
+    )
+
+    if args.workers is not None and args.scheduler:
+        raise CommandError("regress: give --workers N or --scheduler ADDRESS, not both")
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers {args.workers}: must be >= 1")
+    rset = load_set(args.suite or default_regression_set(), args.baseline).select(args.cases)
+    if args.ci:
+        rset = rset.select([c.name for c in rset.cases if c.ci])
+    check_out_dir(args.out)
+    check_out_dir(rset.baselines, "--baseline")
+    what = "writing the baselines" if args.update else f"against {rset.baselines}"
+    print(f"regress: {len(rset.cases)} cases ({', '.join(c.name for c in rset.cases)}), {what}")
+    try:
+        result = regress(
+            rset,
+            args.out,
+            update=args.update,
+            workers=args.workers or 1,
+            scheduler=args.scheduler,
+            progress=not args.quiet,
+            resume=args.resume,
+        )
+    except KeyboardInterrupt:
+        print("macfsi: regress interrupted; continue with the same command and --resume", file=sys.stderr)
+        return 130
+    if args.update:
+        missing = [c.name for c in rset.cases if c.name not in result.updated]
+        print(f"baselines written: {', '.join(result.updated) or 'none'} in {rset.baselines}")
+        if missing:
+            print(
+                f"not written (only a finished or closed run makes a baseline): {', '.join(missing)}; "
+                f"see {args.out / 'results.csv'}",
+                file=sys.stderr,
+            )
+        return 1 if missing else 0
+    print(case_table_text(result.checks), end="")
+    if result.failed:
+        print(table_text(result.failed), end="")
+    n_cases = len({c.case for c in result.failed})
+    print(
+        f"{len(result.checks)} quantities of {len(rset.cases)} cases compared: "
+        + (f"{len(result.failed)} regressions in {n_cases} cases" if result.failed else "no regression")
+    )
+    print(f"report: {args.out / REPORT_MD}, {args.out / REPORT_XML}")
+    return 1 if result.failed else 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from orchestrator.workflows.report import REPORT_JSON, REPORT_MD, ReportError, write_report
 
@@ -413,6 +479,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_converge)
 
+    p = sub.add_parser("regress", help="run the regression set and compare with its stored baselines")
+    p.add_argument("cases", nargs="*", help="cases of the set to run (default: all)")
+    p.add_argument(
+        "--suite",
+        type=Path,
+        help="the set: a regression.toml or its directory (default cases/regression)",
+    )
+    p.add_argument("--baseline", type=Path, help="baseline directory (default: the set's)")
+    p.add_argument("--update", action="store_true", help="rewrite the baselines from this run")
+    p.add_argument("--ci", action="store_true", help="only the cheap cases CI runs")
+    p.add_argument(
+        "--out", type=Path, default=Path("regress-out"), help="run directory (default regress-out)"
+    )
+    p.add_argument("--resume", action="store_true", help="continue an interrupted regress run in --out")
+    p.add_argument("--workers", type=int, help="cases run at a time (default 1)")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the cases on the Dask cluster of this scheduler instead of the local pool",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_regress)
+
     p = sub.add_parser("report", help="similarity checks, plots and tables of a sweep directory")
     p.add_argument("dir", type=Path, help="sweep directory (made by macfsi sweep)")
     p.add_argument(
@@ -432,12 +521,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     from orchestrator.outputs.checkpoint import CheckpointError
     from orchestrator.workflows.converge import ConvergeError
+    from orchestrator.workflows.regress import RegressError
     from orchestrator.workflows.sweep import SweepError, SweepFileError
 
     try:
         return args.func(args)
     except ConvergeError as exc:
         message = str(exc)
+    except RegressError as exc:
+        message = f"regress: {exc}"
     except SceneError as exc:
         message = f"invalid scene: {exc}"
     except SweepFileError as exc:
