@@ -782,7 +782,10 @@ def case_table_text(checks: Sequence[Check]) -> str:
             if c.passed and c.tolerance > 0 and math.isfinite(c.difference)
         ]
         close = max(ratios, default=None)
-        closest = f"{close[1]}: {close[0]:.2g} of its tolerance" if close else ""
+        if close is None or close[0] == 0:
+            closest = "every value equal" if close else ""
+        else:
+            closest = f"{close[1]}: {close[0]:.2g} of its tolerance"
         rows.append(
             f"| {name} | {len(mine)} | {len(bad)} | {closest} | {'ok' if not bad else 'REGRESSION'} |"
         )
