@@ -412,3 +412,42 @@ def test_scaled_pair_samples_without_pressure_are_left_out(tmp_path):
     e7 = build_report(make_sweep(tmp_path / "b", scaled_specs(holes(55))), plots=False)["eq7_8"]
     (c,) = e7["comparisons"]
     assert "no steady-cycle sample" in c["error"] and e7["verdict"] == "not tested"
+
+
+def test_each_curve_marks_its_maximum_and_where_closure_begins(tmp_path):
+    """sigma_of peaks at 100 pi Pa: over 10, 50, 90, 200 pi its largest value is at 90 pi,
+    inside the range. At 100 pi rad/s a run at 120 pi closed: that curve's closure limit;
+    at 200 pi rad/s the points above 50 pi are dropped, so its maximum is at the end of
+    what ran ("at the largest omega*mu")."""
+    specs = [
+        s
+        for s in similarity_specs()
+        if not (
+            s.params["loading.omega"] == "200 pi rad/s" and s.params["omega_mu"] in ("90 pi Pa", "200 pi Pa")
+        )
+    ]
+    specs.append(
+        Spec({"loading.omega": "100 pi rad/s", "omega_mu": "120 pi Pa"}, status="closed", reason="closed")
+    )
+    for s in specs:
+        s.params = {"loading.amplitude_ratio": -0.0125, **s.params}
+    out = make_sweep(tmp_path / "sw", specs)
+    report, text = write_report(out)
+    curves = report["plots"]["sigma_by_omega"]["panels"][0]["curves"]
+    tops = [(c["maximum"]["omega_mu"] / PI, c["maximum"]["where"]) for c in curves]
+    assert tops == [
+        (pytest.approx(90), "interior"),
+        (pytest.approx(90), "interior"),
+        (pytest.approx(50), "at the largest omega*mu"),
+    ]
+    assert [c["closure_limit"] for c in curves] == [None, pytest.approx(120 * PI), None]
+    assert "## Maxima of Sigma(omega mu) and closure limits" in text
+    assert "| sigma_by_omega | - | omega = 100π rad/s | 90 | 0.2983 | interior | 120 |" in text
+
+
+def test_a_maximum_at_the_last_run_before_closure_is_at_closure():
+    from orchestrator.workflows.report import curve_maximum
+
+    assert curve_maximum([1.0, 2.0, 3.0], [0.1, 0.2, 0.3], closed=[4.0])["where"] == "at closure"
+    assert curve_maximum([1.0, 2.0, 3.0], [0.3, 0.2, 0.1], closed=[])["where"] == "at the smallest omega*mu"
+    assert curve_maximum([1.0, 2.0], [math.nan, math.nan], closed=[]) is None

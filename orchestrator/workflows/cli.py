@@ -392,6 +392,49 @@ def cmd_regress(args: argparse.Namespace) -> int:
     return 1 if result.failed else 0
 
 
+def cmd_optimum(args: argparse.Namespace) -> int:
+    from orchestrator.workflows.optimum import PLOT_FILE, REPORT_JSON, REPORT_MD, optimum, parse_range
+
+    scene = load_scene(args.scene, args.overrides)
+    lo = hi = None
+    if args.range:
+        lo, hi = parse_range(scene, args.over, args.range)
+    check_out_dir(args.out)
+    try:
+        result = optimum(
+            scene,
+            args.out,
+            key=args.over,
+            lo=lo,
+            hi=hi,
+            fidelity=args.fidelity,
+            confirm=args.confirm,
+            workers=args.workers,
+            rtol=args.rtol,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"macfsi: optimum interrupted; rerun the same command: {args.out} keeps the finished runs",
+            file=sys.stderr,
+        )
+        return 130
+    s = result.search
+    print(f"{result.key}: {s.status}: {s.message}")
+    if s.flat_range:
+        print(
+            f"optimum {result.key} = {s.x:.5g}, Sigma = {s.value:.5g}; within 1 %: {s.flat_range[0]:.5g} ... {s.flat_range[1]:.5g}"
+        )
+    elif s.x == s.x:
+        print(f"best {result.key} = {s.x:.5g}, Sigma = {s.value:.5g}")
+    print(
+        f"closure margin at the optimum: {result.closure_margin:.3g} of the half gap; {len(result.evaluations)} runs"
+    )
+    for e in result.confirm:
+        print(f"3D at {result.key} = {e.x:.5g}: {e.status}, Sigma {e.sigma:.5g}")
+    print(f"report: {args.out / REPORT_MD}, {args.out / REPORT_JSON}, {args.out / PLOT_FILE}")
+    return 0 if s.status != "infeasible" else 1
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from orchestrator.workflows.report import REPORT_JSON, REPORT_MD, ReportError, write_report
 
@@ -502,6 +545,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_regress)
 
+    p = sub.add_parser("optimum", help="the maximum of Sigma over omega*mu (or another scene key)")
+    _scene_args(p)
+    p.add_argument("--out", type=Path, required=True, help="study directory (rerun to resume)")
+    p.add_argument("--over", default="omega_mu", help="omega_mu (default) or a scalar scene key")
+    p.add_argument("--range", help="LO,HI (default for omega_mu: 10 pi Pa,2000 pi Pa)")
+    p.add_argument("--fidelity", default="slice", help="model of the search: slice (default), 3d, auto")
+    p.add_argument(
+        "--confirm", action="store_true", help="run the 3D model at the optimum and its neighbours"
+    )
+    p.add_argument("--rtol", type=float, default=0.05, help="final bracket width (relative; default 0.05)")
+    p.add_argument("--workers", type=int, default=1, help="runs at a time (default 1)")
+    p.set_defaults(func=cmd_optimum)
+
     p = sub.add_parser("report", help="similarity checks, plots and tables of a sweep directory")
     p.add_argument("dir", type=Path, help="sweep directory (made by macfsi sweep)")
     p.add_argument(
@@ -521,6 +577,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     from orchestrator.outputs.checkpoint import CheckpointError
     from orchestrator.workflows.converge import ConvergeError
+    from orchestrator.workflows.optimum import OptimumError
     from orchestrator.workflows.regress import RegressError
     from orchestrator.workflows.sweep import SweepError, SweepFileError
 
@@ -530,6 +587,8 @@ def main(argv: list[str] | None = None) -> int:
         message = str(exc)
     except RegressError as exc:
         message = f"regress: {exc}"
+    except OptimumError as exc:
+        message = f"optimum: {exc}"
     except SceneError as exc:
         message = f"invalid scene: {exc}"
     except SweepFileError as exc:

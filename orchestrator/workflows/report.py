@@ -492,13 +492,37 @@ def scaling_similarity(
 
 
 # ---------------------------------------------------------------------- plot data
+def curve_maximum(omega_mu: Sequence[float], sigma: Sequence[float], closed: Sequence[float]) -> dict | None:
+    """The largest Sigma of one curve and where it lies: ``interior`` (lower finished
+    points on both sides), ``at closure`` (the next larger omega*mu closed: Sigma still
+    rose where the runs stopped), ``at the largest omega*mu`` or ``at the smallest
+    omega*mu`` (the maximum may lie outside the swept range); None without a finite Sigma."""
+    x, y = np.asarray(omega_mu, float), np.asarray(sigma, float)
+    ok = np.isfinite(y)
+    if not ok.any():
+        return None
+    x, y = x[ok], y[ok]
+    i = int(np.argmax(y))
+    if 0 < i < len(x) - 1:
+        where = "interior"
+    elif i == len(x) - 1 and any(c > x[i] for c in closed):
+        where = "at closure"
+    elif i == len(x) - 1:
+        where = "at the largest omega*mu"
+    else:
+        where = "at the smallest omega*mu"
+    return {"omega_mu": float(x[i]), "sigma": float(y[i]), "where": where}
+
+
 def sigma_plot_data(points: Sequence[ReportPoint], primary: str, min_curves: int = 1) -> dict[str, Any]:
     """Sigma vs omega * mu, one panel per group of scenes equal except mu and ``primary``,
     one curve per value of ``primary`` (``loading.omega`` or ``loading.amplitude_ratio``);
     only the panels with at least ``min_curves`` curves.
 
-    Each curve holds its finished points (``omega_mu`` in Pa, ``sigma``, ``ids``) and its
-    ``closed`` and ``failed`` points (``sigma`` None where there is no finite value).
+    Each curve holds its finished points (``omega_mu`` in Pa, ``sigma``, ``ids``), its
+    ``closed`` and ``failed`` points (``sigma`` None where there is no finite value), its
+    ``maximum`` (:func:`curve_maximum`) and its ``closure_limit``: the smallest omega*mu
+    (Pa) whose run closed, or None.
     """
     panels_pts = group(points, lambda a, b: same_except(a.values, b.values, (MU, primary)))
     panels_pts = [g for g in panels_pts if _distinct(g, primary) >= min_curves]
@@ -521,6 +545,7 @@ def sigma_plot_data(points: Sequence[ReportPoint], primary: str, min_curves: int
                             "sigma": p.efficiency if math.isfinite(p.efficiency) else None,
                         }
                     )
+            closed_at = [m["omega_mu"] for m in marks[CLOSED]]
             curves.append(
                 {
                     "label": describe(c[0], [primary], unicode=True),
@@ -530,6 +555,8 @@ def sigma_plot_data(points: Sequence[ReportPoint], primary: str, min_curves: int
                     "ids": ids,
                     CLOSED: marks[CLOSED],
                     "failed": marks["failed"],
+                    "maximum": curve_maximum(x, y, closed_at),
+                    "closure_limit": min(closed_at) if closed_at else None,
                 }
             )
         panels.append({"title": describe(pts[0], panel_keys, unicode=True), "curves": curves})
@@ -596,6 +623,20 @@ def plot_sigma(data: Mapping[str, Any], path: Path) -> Path:
                 lw=1.3,
                 label=c["label"],
             )
+            top = c["maximum"]
+            if top is not None:  # filled: a maximum inside the range; open: at an end
+                interior = top["where"] == "interior"
+                ax.plot(
+                    [top["omega_mu"] / math.pi],
+                    [top["sigma"]],
+                    "*",
+                    color=color,
+                    ms=13,
+                    mfc=color if interior else "white",
+                    zorder=5,
+                )
+            if c["closure_limit"] is not None:
+                ax.axvline(c["closure_limit"] / math.pi, color=color, ls=":", lw=1.0)
             for kind, marker in ((CLOSED, "v"), ("failed", "X")):
                 for m in c[kind]:
                     extra = True
@@ -606,6 +647,13 @@ def plot_sigma(data: Mapping[str, Any], path: Path) -> Path:
                     else:
                         ax.plot([x], [m["sigma"]], marker, color=color, ms=8)
         handles, _ = ax.get_legend_handles_labels()
+        handles += [
+            Line2D(
+                [], [], ls="", marker="*", color="k", ms=9, label="maximum (open: at an end of the range)"
+            ),
+        ]
+        if any(c["closure_limit"] is not None for c in panel["curves"]):
+            handles.append(Line2D([], [], ls=":", color="k", label="closure from here"))
         if extra:
             handles += [
                 Line2D([], [], ls="", marker="v", color="k", ms=7, label="closed (contact not modelled)"),
@@ -833,6 +881,32 @@ def format_report(report: Mapping[str, Any]) -> str:
         "",
         f"**Eqs. 7-8: {e7['verdict']}** (worst d {_pct(e7['worst'])}, tolerance {_pct(e7['tolerance'])}).",
     ]
+    maxima = [
+        (kind, panel["title"], c)
+        for kind, plot in report["plots"].items()
+        if "panels" in plot
+        for panel in plot["panels"]
+        for c in panel["curves"]
+    ]
+    if maxima:
+        lines += [
+            "",
+            "## Maxima of Sigma(omega mu) and closure limits",
+            "",
+            "| plot | panel | curve | omega*mu/pi at max (Pa) | Sigma max | where | closure from omega*mu/pi (Pa) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for kind, title, c in maxima:
+            top, limit = c["maximum"], c["closure_limit"]
+            at = (
+                "-"
+                if top is None
+                else f"{top['omega_mu'] / math.pi:.6g} | {top['sigma']:.4f} | {top['where']}"
+            )
+            lines.append(
+                f"| {kind} | {title or '-'} | {c['label']} | {at if top else '- | - | -'} | "
+                f"{'-' if limit is None else f'{limit / math.pi:.6g}'} |"
+            )
     lines += (
         ["", "## Plots", ""]
         + [f"- {f}" for f in report["plot_files"]]
