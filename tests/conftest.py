@@ -5,7 +5,9 @@ blockMesh). Where the solver is not on PATH every such test is skipped with the 
 instead of failing deep inside a subprocess call; pure-Python tests carry no marker.
 """
 
+import os
 import shutil
+import tempfile
 
 import pytest
 
@@ -13,6 +15,15 @@ from foam_case import layout
 
 #: The OpenFOAM binaries the tests run (the solver and two utilities).
 BINARIES = (layout.SOLVER, "checkMesh", "blockMesh")
+
+
+def pytest_configure(config):
+    """Slice runs share section tables through a cache (orchestrator.models.section_cache):
+    the tests get one of their own, never the user's (a test that tests the cache sets
+    its own)."""
+    from orchestrator.models.section_cache import CACHE_ENV
+
+    os.environ[CACHE_ENV] = tempfile.mkdtemp(prefix="macfsi-test-tables-")
 
 
 def openfoam_missing() -> str | None:

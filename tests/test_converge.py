@@ -164,9 +164,8 @@ def test_the_reported_orders_are_those_of_the_runs_summaries(slice_ladder):
 
 def test_the_level_s_section_table_is_built_once(slice_ladder):
     """coarse-24 (the longest run, first) builds the coarse table; coarse-12 and coarse-6
-    take it from section_tables/ and spend under a fifth of that on sections."""
+    take it from the shared table cache and spend under a fifth of that on sections."""
     out = slice_ladder
-    assert (out / "section_tables" / "coarse.npz").exists()
     built = summary(out, "coarse", 24)["time_split_s"]["solid"]
     for steps in (6, 12):
         assert summary(out, "coarse", steps)["time_split_s"]["solid"] < 0.2 * built, steps

@@ -12,7 +12,7 @@ Why the dry section: the exit section of a wet run is at p = 0, so it deforms li
 one (more, in generalized plane strain, where the exit sections shorten). Passing is thus
 necessary, not sufficient: a scene just below the limit can still close in the run.
 
-The section depends on the geometry, the tube, the matrix and the mesh level only
+The section depends on the geometry, the tube, the matrix, the mesh level and the elements only
 (:func:`orchestrator.models.slice.section_key`), so :class:`FeasibilityCheck` ramps each distinct key once, to the
 largest |A/H| asked of it, and answers every smaller amplitude from that ramp.
 

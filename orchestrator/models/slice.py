@@ -46,6 +46,7 @@ import scipy.sparse.linalg
 from scipy.interpolate import RectBivariateSpline
 
 from orchestrator.coupling.participants import FluidFailed, SolidFailed
+from orchestrator.models import section_cache
 from orchestrator.models.driver import (
     CLOSURE_LIMIT,
     RUN_COLUMNS,
@@ -62,7 +63,7 @@ from orchestrator.outputs.history import History
 from orchestrator.outputs.layout import HISTORY_FILE, SLICE_TABLE_FILE
 from orchestrator.problem.fidelity import choose_fidelity
 from orchestrator.problem.mesh import CAVITY, MATRIX, SectionMeshes, build_section_meshes
-from orchestrator.problem.scene import Scene, SceneError, scene_to_dict
+from orchestrator.problem.scene import Scene, SceneError
 from orchestrator.problem.time_schemes import rate_terms
 from solid import (
     FacetSet,
@@ -83,7 +84,7 @@ log = logging.getLogger(__name__)
 logging.getLogger("skfem").setLevel(logging.WARNING)
 
 #: Bump when the section computation changes: cached tables of other versions are rebuilt.
-TABLE_VERSION = 5
+TABLE_VERSION = 6
 #: Section table fields (per unit length of the quarter section, SI).
 FIELDS = (
     "area",
@@ -117,11 +118,8 @@ MAX_SUBSTEP_LEVELS = 4
 
 # --------------------------------------------------------------------------- sections
 def section_key(scene: Scene) -> str:
-    """What a cross-section depends on: geometry, tube, matrix and mesh level (JSON)."""
-    d = scene_to_dict(scene)
-    return json.dumps(
-        {k: d[k] for k in ("geometry", "tube", "matrix")} | {"mesh": scene.numerics.mesh}, sort_keys=True
-    )
+    """What a cross-section depends on (JSON): :func:`orchestrator.models.section_cache.section_key`."""
+    return json.dumps(section_cache.section_key(scene), sort_keys=True)
 
 
 @dataclass(frozen=True)
@@ -551,21 +549,36 @@ def check_slice_scene(scene: Scene) -> None:
         )
 
 
+def section_probe(scene: Scene, section: CrossSectionModel, v_max: float) -> dict[str, float]:
+    """What the pressure estimate needs of the section (mu-independent, so cached with the
+    tables): the dry area loss at ``v_max`` (m^2/m), the area's pressure compliance there
+    (m^2/m/Pa) and the smaller conductance of the rest and the compressed cavity (m^4)."""
+    s0 = section.solve(section.initial_state(), 0.0, 0.0)
+    s1 = section.solve(s0.state, v_max, 0.0)
+    dp_probe = 1e-3 * scene.matrix.G
+    s2 = section.solve(s1.state, v_max, dp_probe, 0.0)
+    return {
+        "loss": s0.values["area"] - s1.values["area"],
+        "compliance": (s2.values["area"] - s1.values["area"]) / dp_probe,
+        "conductance": min(s0.values["conductance"], s1.values["conductance"]),
+    }
+
+
 def estimate_peak_pressure(scene: Scene, section: CrossSectionModel, v_max: float) -> float:
     """A bound on the centre pressure (Pa) for sizing the table.
 
     The smaller of the rigid-section lubrication pressure for the dry cavity's largest
     area-loss rate, mu q L^2 / (2 k), and the pressure that keeps the cavity at its rest
-    area at full compression (the fluid cannot leave at all).
+    area at full compression (the fluid cannot leave at all). The section's part comes
+    from :func:`section_probe`, through the table cache.
     """
-    s0 = section.solve(section.initial_state(), 0.0, 0.0)
-    s1 = section.solve(s0.state, v_max, 0.0)
-    dp_probe = 1e-3 * scene.matrix.G
-    s2 = section.solve(s1.state, v_max, dp_probe, 0.0)
-    loss = s0.values["area"] - s1.values["area"]
-    compliance = (s2.values["area"] - s1.values["area"]) / dp_probe
+    key = json.dumps(
+        {"probe": section_key(scene), "v_max": v_max, "code": section_cache.code_fingerprint()},
+        sort_keys=True,
+    )
+    probe = section_cache.cached_json(key, lambda: section_probe(scene, section, v_max))
+    loss, compliance, k = probe["loss"], probe["compliance"], probe["conductance"]
     omega, L = scene.loading.omega, scene.geometry.tube_half_length
-    k = min(s0.values["conductance"], s1.values["conductance"])
     rate = loss / abs(v_max) * 0.5 * abs(scene.amplitude) * omega  # max |da/dt|
     p_lub = scene.fluid.mu * rate * L**2 / (2.0 * k)
     p_lock = loss / compliance if compliance > 0 else math.inf
@@ -592,14 +605,9 @@ class SliceRun:
         self.meshes = build_section_meshes(scene.geometry, scene.numerics.mesh)
         self.section = CrossSectionModel(scene, self.meshes)
         self.stations = Stations(self.meshes.z)
-        # what the section table depends on (its pressure range grows as a run needs)
-        self.key = json.dumps(
-            {"section": section_key(scene), "amplitude": scene.amplitude, "version": TABLE_VERSION},
-            sort_keys=True,
-        )
         resuming = prepare_run_dir(scene, self.out, resume)
         self.history = History(self.out / HISTORY_FILE, RUN_COLUMNS, resume=resuming)
-        self.table = self._table(grow=0)
+        self.level, self.table = self._first_table()
         if resuming:
             arrays, meta = load_checkpoint(self.out, self.model)
             self.step, self.p, self.eps = int(meta["step"]), arrays["p"], arrays["eps"]
@@ -620,31 +628,51 @@ class SliceRun:
             self._save_checkpoint()
 
     # ------------------------------------------------------------------ table
-    def _table(self, grow: int) -> SectionTable:
-        path = self.out / SLICE_TABLE_FILE
-        table = SectionTable.load(path, self.key) if grow == 0 else None
-        if table is None:
-            t0 = time.perf_counter()
-            v_max = self.scene.amplitude
-            p_max = (
-                PRESSURE_MARGIN
-                * 2.0**grow
-                * max(estimate_peak_pressure(self.scene, self.section, v_max), 1e-6 * self.scene.matrix.G)
-            )
-            table = SectionTable.build(self.section, v_max, p_max)
-            elapsed = time.perf_counter() - t0
-            self.timers.solid += elapsed
-            if grow == 0:  # a table grown within a step counts in that step's time
-                self.timers.total += elapsed
-            table.save(path, self.key)
-            log.info(
-                "section table %d x %d, |p| <= %.4g Pa, in %.2f s (%d failed points)",
-                len(table.v),
-                len(table.p),
-                p_max,
-                table.build_time_s,
-                table.failed.sum(),
-            )
+    def _key(self, level: int) -> str:
+        return section_cache.table_key(self.scene, level, TABLE_VERSION, (N_DISPLACEMENT, N_PRESSURE))
+
+    def _first_table(self) -> tuple[int, SectionTable]:
+        """The pressure level the estimated peak needs, and its table; a resumed run goes
+        on with the table in its directory when that is the same or a higher level (it had
+        grown), so that it repeats what the straight run computes."""
+        need = PRESSURE_MARGIN * max(
+            estimate_peak_pressure(self.scene, self.section, self.scene.amplitude), 1e-6 * self.scene.matrix.G
+        )
+        level = section_cache.p_level(self.scene, need)
+        own = self.out / SLICE_TABLE_FILE
+        for grown in range(level, level + MAX_TABLE_GROWTHS + 1):
+            table = SectionTable.load(own, self._key(grown))
+            if table is not None:
+                return grown, table
+        return level, self._table(level, initial=True)
+
+    def _table(self, level: int, initial: bool = False) -> SectionTable:
+        """The table of pressure level ``level`` from the shared cache (built if missing),
+        copied into the run directory (a resumed run reads it there); ``initial``: before
+        the first step (a table grown within a step counts in that step's time)."""
+        key = self._key(level)
+        t0 = time.perf_counter()
+        table, built = section_cache.cached_table(
+            key,
+            lambda: SectionTable.build(
+                self.section, section_cache.v_range(self.scene), section_cache.p_range(self.scene, level)
+            ),
+        )
+        elapsed = time.perf_counter() - t0
+        self.timers.solid += elapsed
+        if initial:
+            self.timers.total += elapsed
+        table.save(self.out / SLICE_TABLE_FILE, key)
+        log.info(
+            "section table %d x %d, |v| <= %.4g m, |p| <= %.4g Pa: %s in %.2f s (%d failed points)",
+            len(table.v),
+            len(table.p),
+            abs(section_cache.v_range(self.scene)),
+            table.p[-1],
+            "built" if built else "from the cache",
+            table.build_time_s if built else elapsed,
+            table.failed.sum(),
+        )
         return table
 
     # ------------------------------------------------------------------ steps
@@ -689,7 +717,8 @@ class SliceRun:
                     self.step + 1,
                     np.abs(p1).max(),
                 )
-                self.table = self._table(grow + 1)
+                self.level += 1
+                self.table = self._table(self.level)
         except FluidFailed as exc:
             if level == MAX_SUBSTEP_LEVELS:
                 raise FluidFailed(f"{exc} (also in steps of dt / {2**level})") from exc

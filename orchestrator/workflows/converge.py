@@ -30,9 +30,8 @@ Combined uncertainty
 Output directory
     The sweep's files (``points.csv``, ``sweep.json``, ``results.csv``,
     ``points/<level>-<steps>/``), the report :data:`REPORT_MD`, :data:`REPORT_JSON` and the
-    plot :data:`PLOT_FILE`, and (slice model) ``section_tables/<level>.npz``: a level's
-    section table, built by its first run and copied to its other runs (the table keeps the
-    key it was built for, so a run given a table of another scene builds its own).
+    plot :data:`PLOT_FILE`. The slice runs of one level share one section table through
+    the shared table cache (:mod:`orchestrator.models.section_cache`): the first builds it.
 """
 
 from __future__ import annotations
@@ -41,15 +40,13 @@ import dataclasses
 import json
 import logging
 import math
-import os
-import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
-from orchestrator.outputs.layout import SLICE_TABLE_FILE, SUMMARY_FILE
+from orchestrator.outputs.layout import SUMMARY_FILE
 from orchestrator.problem.mesh import LEVELS, MeshLevel
 from orchestrator.problem.richardson import STATUSES, Combined, Estimate, combine, estimate
 from orchestrator.problem.scene import FIDELITIES, NumericsConfig, Scene, SceneError, scene_to_dict
@@ -79,7 +76,6 @@ QUANTITIES = {
     "closure_exit": ("max closure at the exit", "1"),
 }
 REPORT_MD, REPORT_JSON, PLOT_FILE = "report.md", "report.json", "convergence.png"
-TABLES_DIR = "section_tables"
 #: The models a ladder may run (``auto`` is resolved once, for the whole ladder).
 MODELS = tuple(f for f in FIDELITIES if f != "auto")
 
@@ -278,32 +274,6 @@ def ladder_sweep(ladder: Ladder, check: bool = True) -> Sweep:
 
 
 # ---------------------------------------------------------------------- running
-def _copy_atomic(src: Path, dst: Path) -> None:
-    try:
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-    except OSError as exc:  # only a cache: the run builds its own table
-        log.warning("could not copy %s to %s: %s", src, dst, exc)
-
-
-def run_ladder_point(scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
-    """:func:`~orchestrator.workflows.sweep.run_point`, with a slice run's section table
-    shared by the runs on its level: every run at one level builds the same table, which
-    dominates a slice run's time."""
-    case = Path(case_dir)
-    cache = case.parent.parent / TABLES_DIR / f"{scene.numerics.mesh}.npz"
-    table = case / SLICE_TABLE_FILE
-    slice_run = scene.numerics.fidelity == "slice"
-    if slice_run and cache.exists() and not table.exists():
-        _copy_atomic(cache, table)
-    row = run_point(scene, case_dir, resume)
-    if slice_run and table.exists() and not cache.exists():
-        _copy_atomic(table, cache)
-    return row
-
-
 @dataclass(frozen=True)
 class QuantityResult:
     """One figure's studies: ``mesh`` and ``time`` estimates (None with fewer than two
@@ -430,9 +400,7 @@ def converge(
         ``workers`` < 1, an unreachable scheduler, or ``out`` made by another ladder.
     """
     sweep = ladder_sweep(ladder) if sweep is None else sweep
-    outcome = run_sweep(
-        sweep, out, workers=workers, progress=progress, runner=run_ladder_point, scheduler=scheduler
-    )
+    outcome = run_sweep(sweep, out, workers=workers, progress=progress, runner=run_point, scheduler=scheduler)
     result = analyse(ladder, out)
     write_report(result)
     return outcome, result

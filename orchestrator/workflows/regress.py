@@ -28,9 +28,9 @@ Running
     afresh in its output directory (a regression run must not reuse old results);
     ``--resume`` continues an interrupted one. A ``resume`` case is killed (SIGKILL)
     after half its steps and resumed, and compared with the baseline of the same scene
-    run straight through (``--update`` runs it straight). Every case builds its own slice
-    section table: a table shared between cases of different viscosities has another
-    pressure grid, so the answers would depend on which case ran first.
+    run straight through (``--update`` runs it straight). The slice cases share section
+    tables through a cache of the regress run's own (``OUT/section_tables``), never the
+    user's: a cached table is bitwise the table a fresh build gives.
 Output
     ``OUT/regress.md`` (the table and each failure's fieldcompare report) and
     ``OUT/regress.xml`` (JUnit: one test case per case and quantity).
@@ -85,6 +85,7 @@ BASELINE_FILE = "baseline.json"
 FIELDS_DIR = "fields"
 REPORT_MD = "regress.md"
 REPORT_XML = "regress.xml"
+TABLES_DIR = "section_tables"
 #: run: ``macfsi run``; solid: the dry cell (``macfsi solid``); resume: killed after half
 #: its steps (SIGKILL) and resumed.
 KINDS = ("run", "solid", "resume")
@@ -300,7 +301,11 @@ class CaseRunner:
     straight: bool = False
 
     def __call__(self, scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
+        from orchestrator.models.section_cache import CACHE_ENV
+
         case = Path(case_dir)
+        # the run's own section-table cache: a regression run never reads tables of others
+        os.environ[CACHE_ENV] = str(case.parent.parent / TABLES_DIR)
         kind = self.kinds.get(case.name, "run")
         if kind == "solid":
             row = _dry_row(scene, case)
