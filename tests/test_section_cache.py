@@ -60,7 +60,7 @@ def test_the_v_range_is_the_next_power_of_two_step_above_the_amplitude(ratio):
     assert k == pytest.approx(round(k), abs=1e-12)
 
 
-def test_the_p_level_is_the_smallest_power_of_sixteen_range_that_covers_the_need():
+def test_the_p_level_is_the_smallest_power_of_four_range_that_covers_the_need():
     s = scene()
     for need in (1.0, 9.99e3, 1e4, 1.0001e4, 3e6, 4.2e7):
         n = p_level(s, need)
@@ -150,13 +150,14 @@ def test_concurrent_workers_build_a_table_once_and_all_read_it(tmp_path):
 
 
 def test_a_run_that_leaves_its_table_moves_to_the_next_level_which_the_cache_keeps(tmp_path, monkeypatch):
-    """With the estimated peak pressure 1000 times too small the run starts two or three
-    levels low (16^2 = 256 < 1000 < 4096) and grows level by level; Sigma within 1e-5 of
-    the correctly started run (their tables differ only in range: measured up to 1.4e-6)."""
+    """With the estimated peak pressure 100 times too small the run starts three or four
+    levels low (4^3 = 64 < 100 < 256) and grows level by level to the one a correct
+    estimate picks; Sigma within 1e-6 of the correctly started run (their tables differ only
+    in range: measured 4e-9 for 6.4 x)."""
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
     right = run_slice(scene(), tmp_path / "right", progress=False).summary["efficiency"]
     estimate = slice_model.estimate_peak_pressure
-    monkeypatch.setattr(slice_model, "estimate_peak_pressure", lambda *a: estimate(*a) / 1000)
+    monkeypatch.setattr(slice_model, "estimate_peak_pressure", lambda *a: estimate(*a) / 100)
     low = run_slice(scene(), tmp_path / "low", progress=False).summary["efficiency"]
     assert len(list((tmp_path / "cache").glob("*.npz"))) >= 3
-    assert low == pytest.approx(right, rel=1e-5)
+    assert low == pytest.approx(right, rel=1e-6)

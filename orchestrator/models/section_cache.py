@@ -10,17 +10,19 @@ are quantised, so that runs whose needs differ a little share a table:
     amplitude: 1 to 2 times the amplitude (the grid's 9 points then span 4.5 to 8 of their
     intervals over the run's range).
 ``p`` range
-    ``P0 16^n`` with ``P0 = 1e-3 G_matrix``, the smallest at or above the run's need
+    ``P0 4^n`` with ``P0 = 1e-3 G_matrix``, the smallest at or above the run's need
     (:data:`~orchestrator.models.slice.PRESSURE_MARGIN` x its estimated peak pressure):
-    1.6 to 25.6 times the estimated peak. A run whose pressure leaves its table moves to
-    the next level, the range times 16, which other runs then share.
+    1.6 to 6.4 times the estimated peak. A run whose pressure leaves its table moves to the
+    next level, the range times 4, which other runs then share.
 
 Measured (the default scene's slice run, draft, against the run-specific ranges of 1.6 x
-the estimated peak and the amplitude itself): a p range of 25.6 x the peak moves Sigma by
-1.4e-6 (relative; 1.6e-9 at mu = 0.5 Pa s), a v range of 2 x the amplitude by 2.5e-7 and
-the peak closure by 1e-4 (4 x: 6.8e-6 and 8.5e-5). The slice model's own mesh and model
-errors are 1e-2, so the quantisation costs nothing a run can show; it lets an efficiency
-map's omega*mu values at one amplitude share one or two tables instead of building one each.
+the estimated peak and the amplitude itself): a p range of 6.4 x the peak moves Sigma by
+4e-9 (relative), a v range of 2 x the amplitude by 2.5e-7 and the peak closure by 1e-4.
+The slice model's own mesh and model errors are 1e-2, so the quantisation costs nothing a
+run can show; it lets the omega*mu values of an efficiency map at one amplitude share a few
+tables instead of building one each. A ratio of 16 between p levels was tried and
+rejected: the top level reached 25 x the need, where section solves fail (9 of 63 points
+of the closing regression case's table) and the filled values move the closure.
 
 A table is a file ``<digest>.npz`` in the cache directory, its digest the SHA-256 of its
 key (JSON: the section key, both ranges, the grid sizes, ``TABLE_VERSION`` and a
@@ -59,7 +61,7 @@ CACHE_ENV = "MACFSI_TABLE_CACHE"
 V_DIVISIONS = 1024
 #: p ranges are P_UNIT_OF_G x matrix.G x P_RATIO^n.
 P_UNIT_OF_G = 1e-3
-P_RATIO = 16.0
+P_RATIO = 4.0
 
 
 def cache_dir() -> Path | None:
@@ -92,13 +94,13 @@ def v_range(scene: Scene) -> float:
 
 
 def p_level(scene: Scene, p_needed: float) -> int:
-    """The smallest level n with P0 16^n >= ``p_needed`` (Pa)."""
+    """The smallest level n with P0 4^n >= ``p_needed`` (Pa)."""
     p0 = P_UNIT_OF_G * scene.matrix.G
     return max(0, math.ceil(math.log(p_needed / p0) / math.log(P_RATIO) - 1e-12))
 
 
 def p_range(scene: Scene, level: int) -> float:
-    """The pressure range (Pa) of level ``level``: P0 16^level."""
+    """The pressure range (Pa) of level ``level``: P0 4^level."""
     return P_UNIT_OF_G * scene.matrix.G * P_RATIO**level
 
 
