@@ -23,7 +23,9 @@ def pytest_configure(config):
     its own)."""
     from orchestrator.models.section_cache import CACHE_ENV
 
-    os.environ[CACHE_ENV] = tempfile.mkdtemp(prefix="macfsi-test-tables-")
+    path = tempfile.mkdtemp(prefix="macfsi-test-tables-")
+    os.environ[CACHE_ENV] = path
+    config.add_cleanup(lambda: shutil.rmtree(path, ignore_errors=True))
 
 
 def openfoam_missing() -> str | None:

@@ -1,8 +1,9 @@
 """``macfsi optimum``: the maximum of Sigma over omega*mu on the slice model, bad input.
 
-The run uses the draft mesh with trilinear elements at 12 steps per cycle (one cycle), a
-few seconds a point; the search's own correctness is tested on closed forms in
-tests/test_maximum.py.
+The study uses the draft mesh with trilinear elements at 12 steps per cycle (one cycle),
+a few seconds a point, two at a time: about 1 min on 2 cores, so it is ``slow`` (in the
+default run, beside the other tests' processes, it slowed them several times over). The
+search's own correctness is tested on closed forms in tests/test_maximum.py.
 """
 
 import json
@@ -36,6 +37,7 @@ def study(tmp_path_factory):
     return code, out, json.loads((out / REPORT_JSON).read_text())
 
 
+@pytest.mark.slow
 def test_the_search_reports_the_best_evaluated_point_and_every_run(study):
     code, out, report = study
     assert code == 0
@@ -55,6 +57,7 @@ def test_the_search_reports_the_best_evaluated_point_and_every_run(study):
         assert lo < best["x"] < hi
 
 
+@pytest.mark.slow
 def test_a_rerun_reuses_every_finished_run(study, capsys):
     _, out, report = study
     stamps = {p.name: p.stat().st_mtime for p in (out / "points").glob("*/summary.json")}
