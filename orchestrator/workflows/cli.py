@@ -411,6 +411,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
             confirm=args.confirm,
             workers=args.workers,
             rtol=args.rtol,
+            confirm_levels=args.confirm_levels,
         )
     except KeyboardInterrupt:
         print(
@@ -431,6 +432,17 @@ def cmd_optimum(args: argparse.Namespace) -> int:
     )
     for e in result.confirm:
         print(f"3D at {result.key} = {e.x:.5g}: {e.status}, Sigma {e.sigma:.5g}")
+    c = result.confirm_error
+    if c is not None and c.estimate is not None:
+        est = c.estimate
+        inside = "inside" if c.inside else "outside"
+        print(
+            f"3D ladder {','.join(c.levels)} at the optimum: Sigma {est.fine:.5g} +- {est.uncertainty:.3g} "
+            f"({est.status}), extrapolated {est.extrapolated:.5g}; {c.reference_model} Sigma "
+            f"{c.reference:.5g} is {inside} the band (report: {c.out}/report.md)"
+        )
+    elif c is not None:
+        print(f"3D ladder {','.join(c.levels)} at the optimum: {c.rule} (report: {c.out}/report.md)")
     print(f"report: {args.out / REPORT_MD}, {args.out / REPORT_JSON}, {args.out / PLOT_FILE}")
     return 0 if s.status != "infeasible" else 1
 
@@ -552,7 +564,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--range", help="LO,HI (default for omega_mu: 10 pi Pa,2000 pi Pa)")
     p.add_argument("--fidelity", default="slice", help="model of the search: slice (default), 3d, auto")
     p.add_argument(
-        "--confirm", action="store_true", help="run the 3D model at the optimum and its neighbours"
+        "--confirm",
+        action="store_true",
+        help="run the 3D model at the optimum and its neighbours, and a 3D mesh ladder at the "
+        "optimum (converge's GCI band, in OUT/confirm/gci)",
+    )
+    p.add_argument(
+        "--confirm-levels",
+        metavar="LEVELS",
+        help="with --confirm: the ladder's mesh levels, coarse to fine, comma-separated "
+        "(default: the scene's level and the next coarser; draft,coarse for draft)",
     )
     p.add_argument("--rtol", type=float, default=0.05, help="final bracket width (relative; default 0.05)")
     p.add_argument("--workers", type=int, default=1, help="runs at a time (default 1)")
