@@ -16,6 +16,7 @@ from orchestrator.coupling.participants import SolidFailed
 from orchestrator.models import feasibility
 from orchestrator.models.driver import CLOSURE_LIMIT, RunFailed
 from orchestrator.models.feasibility import FeasibilityCheck, InfeasibleScene, dry_ramp
+from orchestrator.models.section_cache import CACHE_ENV
 from orchestrator.models.slice import CrossSectionModel
 from orchestrator.problem.mesh import build_meshes
 from orchestrator.problem.scene import SceneError, load_scene
@@ -109,10 +110,12 @@ def test_a_section_solve_failure_is_named_with_the_last_amplitude_solved(monkeyp
     assert "no convergence" in text and f"valid here: |A/H| <= {-first:.4g}" in text
 
 
-def test_one_ramp_per_section_answers_every_amplitude(monkeypatch):
+def test_one_ramp_per_section_answers_every_amplitude(monkeypatch, tmp_path):
     """Ramps are cached by geometry, tube, matrix and mesh level: the 120-point efficiency
-    map (one section, six amplitudes) pays one ramp, to its largest |A/H| = 0.015; the
-    scaling pair (two tube/matrix moduli) two; a changed fluid needs no new ramp."""
+    map (one section, six amplitudes) pays one ramp, to its largest |A/H| = 0.015, and a
+    second load of it none (the ramp is in the section-table cache); the scaling pair (two
+    tube/matrix moduli) two; a changed fluid needs no new ramp."""
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
     calls = []
 
     def counting(s, target):
@@ -122,6 +125,8 @@ def test_one_ramp_per_section_answers_every_amplitude(monkeypatch):
     monkeypatch.setattr(feasibility, "dry_ramp", counting)
     assert len(load_sweep("cases/efficiency_map.toml").points) == 120
     assert calls == [(2e9, 1e7, -0.015)]
+    load_sweep("cases/efficiency_map.toml")
+    assert len(calls) == 1
     calls.clear()
     load_sweep("cases/scaling_pair.toml")
     assert sorted(calls) == [(1.5e9, 7.5e6, -0.01), (2e9, 1e7, -0.01)]
@@ -132,6 +137,17 @@ def test_one_ramp_per_section_answers_every_amplitude(monkeypatch):
     with pytest.raises(InfeasibleScene):
         check.check(scene("loading.amplitude_ratio=-0.03"))
     assert calls == [(2e9, 1e7, -0.4)]
+
+
+def test_a_cached_ramp_is_the_ramp_it_stored(monkeypatch, tmp_path):
+    """The cache gives back the computed ramp field for field (floats round-trip exactly
+    through JSON), not a second computation."""
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    s = scene("numerics.mesh=draft", "loading.amplitude_ratio=-0.4")
+    first = feasibility.cached_ramp(s, -0.4)
+    monkeypatch.setattr(feasibility, "dry_ramp", lambda *a: pytest.fail("ramped again"))
+    assert feasibility.cached_ramp(s, -0.4) == first
+    assert first.kind == "closed" and first.limit_ratio == pytest.approx(-0.0253, abs=5e-5)
 
 
 @pytest.mark.parametrize("fidelity", ["3d", "slice", "auto"])

@@ -161,3 +161,20 @@ def test_a_run_that_leaves_its_table_moves_to_the_next_level_which_the_cache_kee
     low = run_slice(scene(), tmp_path / "low", progress=False).summary["efficiency"]
     assert len(list((tmp_path / "cache").glob("*.npz"))) >= 3
     assert low == pytest.approx(right, rel=1e-6)
+
+
+@pytest.mark.parametrize("ratio, omega_mu_over_pi", [(-0.0025, 10), (-0.0025, 200), (-0.015, 10), (-0.015, 200)])
+def test_the_pressure_estimate_bounds_the_peak_so_no_run_enlarges_its_first_table(
+    tmp_path, monkeypatch, ratio, omega_mu_over_pi
+):
+    """The table's range starts at the estimate itself (PRESSURE_MARGIN = 1), which holds
+    because the estimate is a bound: at the corners of the efficiency map the run's peak
+    |p| stays below it and no run leaves its first table."""
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
+    s = scene(f"loading.amplitude_ratio={ratio}", f"fluid.mu={omega_mu_over_pi / 20}")  # omega = 20 pi
+    run = slice_model.SliceRun(s, tmp_path / "run")
+    estimate = slice_model.estimate_peak_pressure(s, lambda: run.section, s.amplitude)
+    result = run.run(progress=False, plot=False)
+    assert result.summary["status"] == "finished"
+    assert result.summary["slice"]["table_enlargements"] == 0
+    assert np.abs(read_history(result.history_path)["p_center"]).max() <= estimate

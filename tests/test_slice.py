@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from foam_case.analytic import duct_resistance
+from orchestrator.models import slice as slice_model
 from orchestrator.models.driver import RUN_COLUMNS, RunFailed
 from orchestrator.models.dry import run_dry_cell
 from orchestrator.models.slice import (
@@ -25,6 +26,7 @@ from orchestrator.models.slice import (
     flow_step,
     run_slice,
 )
+from orchestrator.outputs.checkpoint import load_checkpoint
 from orchestrator.outputs.history import read_history
 from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.problem.mesh import build_section_meshes
@@ -166,9 +168,13 @@ def test_slice_run_balances_mass_and_energy(draft_run):
     assert abs(result.summary["energy_balance_error"]) < 1e-4
 
 
-def test_killed_slice_run_resumes_to_the_same_history(draft_run, tmp_path, monkeypatch):
-    """Interrupted after 10 steps, a resumed run ends with the uninterrupted run's history."""
+@pytest.mark.parametrize("interval", [0.0, math.inf], ids=["checkpoint each step", "only the first"])
+def test_killed_slice_run_resumes_to_the_same_history(draft_run, tmp_path, monkeypatch, interval):
+    """Interrupted after 10 steps, a resumed run ends with the uninterrupted run's history,
+    whether its last checkpoint is of step 10 or of step 0 (checkpoints are written every
+    CHECKPOINT_INTERVAL_S of wall time, and at the last step)."""
     s, out, _ = draft_run
+    monkeypatch.setattr(slice_model, "CHECKPOINT_INTERVAL_S", interval)
     calls = {"n": 0}
     advance = SliceRun.advance
 
@@ -183,7 +189,9 @@ def test_killed_slice_run_resumes_to_the_same_history(draft_run, tmp_path, monke
         run_slice(s, tmp_path, progress=False)
     monkeypatch.setattr(SliceRun, "advance", advance)
     assert len(read_history(tmp_path / HISTORY_FILE)["step"]) == 11
+    assert load_checkpoint(tmp_path, "slice")[1]["step"] == (10 if interval == 0 else 0)
     run_slice(s, tmp_path, resume=True, progress=False)
+    assert load_checkpoint(tmp_path, "slice")[1]["step"] == s.n_steps  # the last step is kept
     a, b = read_history(out / HISTORY_FILE), read_history(tmp_path / HISTORY_FILE)
     for key in ("stress_avg", "p_center", "cavity_volume", "fluid_work"):
         np.testing.assert_allclose(b[key], a[key], rtol=1e-12, atol=1e-300)

@@ -381,3 +381,25 @@ def test_a_killed_sweep_reruns_to_completion_with_every_point_once(tmp_path):
     np.testing.assert_array_equal(h["step"], np.arange(7))
     for key, before in kept.items():  # kept, not recomputed: equal wall times too
         np.testing.assert_array_equal(h[key][: len(before)], before, err_msg=key)
+
+
+def test_a_points_loop_is_drawn_only_when_asked(tmp_path):
+    """A sweep point writes history.csv (its loop) but no hysteresis.png, which took a third
+    of a slice point with a cached table; `macfsi sweep --loops` draws it, with the same
+    results."""
+    body = (
+        '[set]\n"numerics.mesh" = "draft"\n"numerics.fidelity" = "slice"\n'
+        '"numerics.steps_per_cycle" = 12\n"numerics.cycles" = 1\n'
+        '"numerics.tube_element" = "hex1"\n"numerics.matrix_element" = "hex1"\n'
+        '[grid.product]\n"fluid.mu" = [4.5]\n'
+    )
+    path = sweep_file(tmp_path, body, draft=False)
+    plain, loops = tmp_path / "plain", tmp_path / "loops"
+    assert main(["sweep", str(path), "--out", str(plain), "--quiet"]) == 0
+    assert main(["sweep", str(path), "--out", str(loops), "--quiet", "--loops"]) == 0
+    assert (plain / "points" / "p0000" / "history.csv").exists()
+    assert not (plain / "points" / "p0000" / "hysteresis.png").exists()
+    assert (loops / "points" / "p0000" / "hysteresis.png").stat().st_size > 0
+    a, b = read_results(plain)["p0000"], read_results(loops)["p0000"]
+    assert a["status"] == b["status"] == "finished"
+    assert a["efficiency"] == b["efficiency"] != "nan"

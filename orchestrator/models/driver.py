@@ -185,8 +185,9 @@ def track_closure(record: dict, value: float, step: int, omega_t: float, **where
         )
 
 
-def run_steps(model: Stepper, progress: bool = True) -> RunResult:
-    """Advance ``model`` to the scene's last step; write ``summary.json``.
+def run_steps(model: Stepper, progress: bool = True, plot: bool = True) -> RunResult:
+    """Advance ``model`` to the scene's last step; write ``summary.json`` (and, with
+    ``plot``, the hysteresis loop's PNG).
 
     Raises
     ------
@@ -229,7 +230,7 @@ def run_steps(model: Stepper, progress: bool = True) -> RunResult:
         status, reason = "solid_failed", f"solid solver failed in step {model.step + 1}: {exc}"
     finally:
         bar.close()
-    summary = summarise(model, status, reason, closed_at)
+    summary = summarise(model, status, reason, closed_at, plot)
     if status != "finished":
         where = [f"logs: {model.logs}"] if model.logs is not None else []
         where += [f"finished steps: {model.history.path}", f"summary: {model.out / SUMMARY_FILE}"]
@@ -240,7 +241,9 @@ def run_steps(model: Stepper, progress: bool = True) -> RunResult:
     return RunResult(model.out, summary, model.history.path, model.timers)
 
 
-def summarise(model: Stepper, status: str, reason: str = "", closed_at: dict | None = None) -> dict:
+def summarise(
+    model: Stepper, status: str, reason: str = "", closed_at: dict | None = None, plot: bool = True
+) -> dict:
     """Write ``summary.json``: the skeleton every model shares, the model's own entries,
     and the figures of the steady cycle when there is one."""
     if status not in STATUSES:
@@ -264,4 +267,4 @@ def summarise(model: Stepper, status: str, reason: str = "", closed_at: dict | N
         "pi_groups": pi_groups(model.scene).as_dict(),
     }
     summary |= model.summary_extra()
-    return finish_summary(model.scene, h, model.out, summary, model=model.model)
+    return finish_summary(model.scene, h, model.out, summary, model=model.model, plot=plot)

@@ -14,7 +14,10 @@ necessary, not sufficient: a scene just below the limit can still close in the r
 
 The section depends on the geometry, the tube, the matrix, the mesh level and the elements only
 (:func:`orchestrator.models.slice.section_key`), so :class:`FeasibilityCheck` ramps each distinct key once, to the
-largest |A/H| asked of it, and answers every smaller amplitude from that ramp.
+largest |A/H| asked of it, and answers every smaller amplitude from that ramp. Ramps are kept
+in the section-table cache (:func:`orchestrator.models.section_cache.cached_json`, keyed by the
+section, the target and the solver's source), so a rerun or a new sweep over the same
+section does not ramp again.
 
 Cost (default geometry, 2 cores shared): about 0.1-0.3 s a section solve; the default
 scene (A/H = -0.0125, coarse) takes 5 increments, a scene past the limit about 10.
@@ -22,12 +25,15 @@ scene (A/H = -0.0125, coarse) takes 5 increments, a scene past the limit about 1
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import logging
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 from orchestrator.coupling.participants import SolidFailed
+from orchestrator.models import section_cache
 from orchestrator.models.driver import CLOSURE_LIMIT
 from orchestrator.models.slice import CrossSectionModel, section_key
 from orchestrator.problem.fields import SceneError
@@ -195,7 +201,7 @@ class FeasibilityCheck:
         key = section_key(scene)
         ramp = self._ramps.get(key)
         if ramp is None or not ramp.answers(target_ratio):
-            ramp = self._ramps[key] = dry_ramp(scene, target_ratio)
+            ramp = self._ramps[key] = cached_ramp(scene, target_ratio)
         return ramp
 
     def check(self, scene: Scene) -> DryRamp:
@@ -222,6 +228,22 @@ class FeasibilityCheck:
                 largest[key] = s
         for s in largest.values():
             self.ramp(s, s.loading.amplitude_ratio)
+
+
+def cached_ramp(scene: Scene, target_ratio: float) -> DryRamp:
+    """:func:`dry_ramp` through the section-table cache (the same record a fresh ramp gives;
+    its ``wall_time_s`` is the original ramp's)."""
+    key = json.dumps(
+        {
+            "dry_ramp": section_cache.section_key(scene),
+            "target": target_ratio,
+            "code": section_cache.code_fingerprint(),
+        },
+        sort_keys=True,
+    )
+    return DryRamp(
+        **section_cache.cached_json(key, lambda: dataclasses.asdict(dry_ramp(scene, target_ratio)))
+    )
 
 
 def check_feasible(scene: Scene) -> DryRamp:

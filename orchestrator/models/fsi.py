@@ -341,9 +341,9 @@ class CoupledRun:
     def summary_extra(self) -> dict:
         return {}
 
-    def run(self, progress: bool = True) -> RunResult:
+    def run(self, progress: bool = True, plot: bool = True) -> RunResult:
         """Run to the scene's last step (see :func:`orchestrator.models.driver.run_steps`)."""
-        return run_steps(self, progress)
+        return run_steps(self, progress, plot)
 
 
 def openfoam_run(
@@ -367,10 +367,15 @@ def openfoam_run(
 
 
 def run_coupled(
-    scene: Scene, out: str | Path, resume: bool = False, progress: bool = True, existing_case: bool = False
+    scene: Scene,
+    out: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    existing_case: bool = False,
+    plot: bool = True,
 ) -> RunResult:
     """Run (or resume) the coupled simulation of ``scene`` in ``out`` (OpenFOAM + solid)."""
-    return openfoam_run(scene, out, resume, existing_case).run(progress)
+    return openfoam_run(scene, out, resume, existing_case).run(progress, plot)
 
 
 RUN_SCRIPT = """#!/usr/bin/env bash

@@ -11,9 +11,9 @@ are quantised, so that runs whose needs differ a little share a table:
     intervals over the run's range).
 ``p`` range
     ``P0 4^n`` with ``P0 = 1e-3 G_matrix``, the smallest at or above the run's need
-    (:data:`~orchestrator.models.slice.PRESSURE_MARGIN` x its estimated peak pressure):
-    1.6 to 6.4 times the estimated peak. A run whose pressure leaves its table moves to the
-    next level, the range times 4, which other runs then share.
+    (:data:`~orchestrator.models.slice.PRESSURE_MARGIN` x its estimated peak pressure, a
+    bound): 1 to 4 times the estimated peak. A run whose pressure leaves its table moves to
+    the next level, the range times 4, which other runs then share.
 
 Measured (the default scene's slice run, draft, against the run-specific ranges of 1.6 x
 the estimated peak and the amplitude itself): a p range of 6.4 x the peak moves Sigma by
@@ -48,7 +48,7 @@ import math
 import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from orchestrator.models.slice import SectionTable
@@ -105,9 +105,11 @@ def p_range(scene: Scene, level: int) -> float:
 
 
 #: The modules a section's values come from (relative to the repository): their source
-#: text is part of every key, so a changed solver never reads a table of the old one.
+#: text is part of every key, so a changed solver never reads a table of the old one
+#: (feasibility.py: the cached dry ramps).
 SOURCES = (
     "solid",
+    "orchestrator/models/feasibility.py",
     "orchestrator/models/slice.py",
     "orchestrator/models/solid_cell.py",
     "orchestrator/problem/mesh.py",
@@ -186,9 +188,9 @@ def cached_table(key: str, build: Callable[[], SectionTable]) -> tuple[SectionTa
         return build(), True
 
 
-def cached_json(key: str, compute: Callable[[], dict[str, float]]) -> dict[str, float]:
-    """A small record (numbers) of ``key`` from the cache, or computed and stored; floats
-    round-trip exactly through JSON (repr), so a cached record equals a computed one."""
+def cached_json(key: str, compute: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    """A small record (JSON values) of ``key`` from the cache, or computed and stored;
+    floats round-trip exactly through JSON (repr), so a cached record equals a computed one."""
     directory = cache_dir()
     if directory is None:
         return compute()

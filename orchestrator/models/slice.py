@@ -32,18 +32,20 @@ Outputs are those of ``macfsi run`` (``history.csv``, ``summary.json``, ``hyster
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse.linalg
-from scipy.interpolate import RectBivariateSpline
+from scipy.interpolate import BSpline, RectBivariateSpline
 
 from orchestrator.coupling.participants import FluidFailed, SolidFailed
 from orchestrator.models import section_cache
@@ -103,10 +105,15 @@ AXIAL_FIELDS = ("area", "force", "axial_force", "conductance", "phi_center", "cl
 AXIAL_STEP = 1e-4
 #: Grid sizes of the section table: top displacements x pressures (odd: p = 0 is a node).
 N_DISPLACEMENT, N_PRESSURE = 9, 7
-#: Pressure range of the table / estimated peak |p|; the table grows if the run leaves it.
-PRESSURE_MARGIN = 1.6
+#: Least pressure range of the table / estimated peak |p|; the table grows if the run
+#: leaves it. 1: the estimate is a bound (measured peak / estimate 0.69-0.70 over omega*mu =
+#: 10 pi ... 200 pi Pa at A/H = -0.0125); the quantised range is then 1 to 4 x the estimate.
+#: 1.6 gave 1.6 to 6.4 x, where more section solves near closure fail and builds are slower.
+PRESSURE_MARGIN = 1.0
 MAX_TABLE_GROWTHS = 4
 NEWTON_TOL = 1e-10
+#: Table evaluations (every field at one v, p and p-derivative) kept for reuse.
+RECENT_EVALUATIONS = 16
 #: Sections in generalized plane strain (uniform axial strain per station, equal total axial
 #: force along the tube) rather than plane strain (eps = 0 everywhere).
 GENERALIZED_PLANE_STRAIN = True
@@ -114,6 +121,9 @@ NEWTON_MAX = 30
 #: A step whose flow Newton fails is split in two, up to this many times (2^4 = 16 substeps):
 #: near closure the exit conductance collapses within one step and the full step overshoots.
 MAX_SUBSTEP_LEVELS = 4
+#: Wall time (s) between checkpoints: a killed run repeats at most this much. A step takes
+#: milliseconds, and writing a checkpoint each step was a tenth of a cached run.
+CHECKPOINT_INTERVAL_S = 2.0
 
 
 # --------------------------------------------------------------------------- sections
@@ -286,7 +296,8 @@ class SectionTable:
     values: dict[str, np.ndarray]
     failed: np.ndarray
     build_time_s: float = 0.0
-    _splines: dict = field(default_factory=dict, repr=False)
+    _recent: dict = field(default_factory=dict, repr=False)
+    _at_v: tuple | None = field(default=None, repr=False)
 
     @classmethod
     def build(
@@ -336,15 +347,47 @@ class SectionTable:
             values = {k: a[::-1].copy() for k, a in values.items()}
         return cls(v, p, values, failed, time.perf_counter() - start)
 
-    def spline(self, name: str) -> RectBivariateSpline:
-        if name not in self._splines:
-            self._splines[name] = RectBivariateSpline(self.v, self.p, self.values[name], kx=3, ky=3)
-        return self._splines[name]
+    @functools.cached_property
+    def _surface(self) -> tuple[BSpline, np.ndarray, tuple[str, ...]]:
+        """Every field's interpolating bicubic spline (FITPACK's ``RectBivariateSpline``) as
+        one vector-valued spline in v whose values are the B-spline coefficients in p; the
+        knots in p; the fields' order."""
+        names = tuple(self.values)
+        fits = [RectBivariateSpline(self.v, self.p, self.values[n], kx=3, ky=3) for n in names]
+        tv, tp = fits[0].get_knots()
+        shape = (len(tv) - 4, len(tp) - 4)
+        coef = np.stack([f.get_coeffs().reshape(shape) for f in fits], axis=-1)  # (v, p, field)
+        return BSpline.construct_fast(tv, coef.reshape(shape[0], -1), 3), tp, names
+
+    def _in_p(self, v: float) -> BSpline:
+        """Every field at top displacement ``v`` as one vector-valued cubic spline in p."""
+        if self._at_v is None or self._at_v[0] != v:
+            surface, tp, names = self._surface
+            v_in = min(max(v, self.v[0]), self.v[-1])  # FITPACK clamps to the table, so do we
+            coef = surface(v_in).reshape(len(tp) - 4, len(names))
+            self._at_v = (v, BSpline.construct_fast(tp, coef, 3))
+        return self._at_v[1]
 
     def __call__(self, name: str, v: float, p: np.ndarray, dp: int = 0) -> np.ndarray:
-        """``name`` (or its ``dp``-th p-derivative) at top displacement ``v`` and pressures ``p``."""
+        """``name`` (or its ``dp``-th p-derivative) at top displacement ``v`` and pressures ``p``
+        (both clamped to the table's range).
+
+        Every field is evaluated at once and the last few evaluations are kept: a flow
+        Newton iteration asks for a dozen fields at the same pressures, some several times.
+        """
         p = np.asarray(p, float)
-        return self.spline(name).ev(np.full(p.shape, v), p, dy=dp)
+        key = (float(v), dp, p.tobytes())
+        values = self._recent.get(key)
+        if values is None:
+            if len(self._recent) >= RECENT_EVALUATIONS:
+                self._recent.clear()
+            values = self._recent[key] = self._in_p(v)(np.clip(p, self.p[0], self.p[-1]), nu=dp)
+            values.flags.writeable = False  # shared by every caller that hits the same key
+        return values[..., self._column[name]]
+
+    @functools.cached_property
+    def _column(self) -> dict[str, int]:
+        return {n: i for i, n in enumerate(self._surface[2])}
 
     def save(self, path: Path, key: str) -> None:
         tmp = path.with_name(path.name + ".tmp.npz")
@@ -564,19 +607,20 @@ def section_probe(scene: Scene, section: CrossSectionModel, v_max: float) -> dic
     }
 
 
-def estimate_peak_pressure(scene: Scene, section: CrossSectionModel, v_max: float) -> float:
+def estimate_peak_pressure(scene: Scene, section: Callable[[], CrossSectionModel], v_max: float) -> float:
     """A bound on the centre pressure (Pa) for sizing the table.
 
     The smaller of the rigid-section lubrication pressure for the dry cavity's largest
     area-loss rate, mu q L^2 / (2 k), and the pressure that keeps the cavity at its rest
     area at full compression (the fluid cannot leave at all). The section's part comes
-    from :func:`section_probe`, through the table cache.
+    from :func:`section_probe`, through the table cache; ``section`` gives the section
+    model when the probe must be computed (building one costs more than a cached run).
     """
     key = json.dumps(
         {"probe": section_key(scene), "v_max": v_max, "code": section_cache.code_fingerprint()},
         sort_keys=True,
     )
-    probe = section_cache.cached_json(key, lambda: section_probe(scene, section, v_max))
+    probe = section_cache.cached_json(key, lambda: section_probe(scene, section(), v_max))
     loss, compliance, k = probe["loss"], probe["compliance"], probe["conductance"]
     omega, L = scene.loading.omega, scene.geometry.tube_half_length
     rate = loss / abs(v_max) * 0.5 * abs(scene.amplitude) * omega  # max |da/dt|
@@ -603,7 +647,6 @@ class SliceRun:
         self.out = Path(out)
         self.timers = Timers()
         self.meshes = build_section_meshes(scene.geometry, scene.numerics.mesh)
-        self.section = CrossSectionModel(scene, self.meshes)
         self.stations = Stations(self.meshes.z)
         resuming = prepare_run_dir(scene, self.out, resume)
         self.history = History(self.out / HISTORY_FILE, RUN_COLUMNS, resume=resuming)
@@ -616,6 +659,7 @@ class SliceRun:
             self.closure_max = dict(meta["closure_max"])
             self.timers.total += float(meta["wall_time_s"])
             self.history.truncate(self.step + 1)
+            self._checkpointed = time.perf_counter()
             log.info("resuming %s at step %d", self.out, self.step)
         else:
             self.step, self.fluid_work = 0, 0.0
@@ -628,6 +672,11 @@ class SliceRun:
             self._save_checkpoint()
 
     # ------------------------------------------------------------------ table
+    @functools.cached_property
+    def section(self) -> CrossSectionModel:
+        """The section model, built only when a table or the pressure probe is not cached."""
+        return CrossSectionModel(self.scene, self.meshes)
+
     def _key(self, level: int) -> str:
         return section_cache.table_key(self.scene, level, TABLE_VERSION, (N_DISPLACEMENT, N_PRESSURE))
 
@@ -636,9 +685,10 @@ class SliceRun:
         on with the table in its directory when that is the same or a higher level (it had
         grown), so that it repeats what the straight run computes."""
         need = PRESSURE_MARGIN * max(
-            estimate_peak_pressure(self.scene, self.section, self.scene.amplitude), 1e-6 * self.scene.matrix.G
+            estimate_peak_pressure(self.scene, lambda: self.section, self.scene.amplitude),
+            1e-6 * self.scene.matrix.G,
         )
-        level = section_cache.p_level(self.scene, need)
+        level = self.estimated_level = section_cache.p_level(self.scene, need)
         own = self.out / SLICE_TABLE_FILE
         for grown in range(level, level + MAX_TABLE_GROWTHS + 1):
             table = SectionTable.load(own, self._key(grown))
@@ -736,8 +786,8 @@ class SliceRun:
         return p1, eps1, its
 
     def advance(self) -> dict:
-        """One time step: the flow (closure checked), the new state committed, recorded and
-        checkpointed."""
+        """One time step: the flow (closure checked), the new state committed and recorded;
+        checkpointed when it is the last or :data:`CHECKPOINT_INTERVAL_S` have passed."""
         start = time.perf_counter()
         scene, dt = self.scene, self.scene.time_step
         t0 = self.step * dt
@@ -757,7 +807,8 @@ class SliceRun:
         elapsed = time.perf_counter() - start
         self.timers.fluid += elapsed
         row = self._record(its, elapsed)
-        self._save_checkpoint()
+        if self.step == scene.n_steps or time.perf_counter() - self._checkpointed >= CHECKPOINT_INTERVAL_S:
+            self._save_checkpoint()
         return row
 
     def _record(self, its: int, wall_time: float) -> dict:
@@ -794,10 +845,12 @@ class SliceRun:
             "coupling_residual": 0.0,
             "wall_time_s": wall_time,
         }
-        self.history.append(row)
+        self.history.append(row, sync=False)  # synced with each checkpoint
         return row
 
     def _save_checkpoint(self) -> None:
+        self._checkpointed = time.perf_counter()
+        self.history.sync()  # the checkpoint's rows are on disk before it
         save_checkpoint(
             self.out,
             self.model,
@@ -849,6 +902,8 @@ class SliceRun:
                 "table_shape": list(t.failed.shape),
                 "table_pressure_range": [float(t.p[0]), float(t.p[-1])],
                 "table_failed_points": int(t.failed.sum()),
+                # levels above the estimate's: the run's pressure left its first table
+                "table_enlargements": self.level - self.estimated_level,
                 "table_build_time_s": t.build_time_s,
                 "section_solid_hexes": len(self.meshes.solid.hexes),
                 "section_cavity_quads": int((self.meshes.plane.region == CAVITY).sum()),
@@ -858,11 +913,13 @@ class SliceRun:
             extra["warnings"] = self.warnings
         return extra
 
-    def run(self, progress: bool = True) -> RunResult:
+    def run(self, progress: bool = True, plot: bool = True) -> RunResult:
         """Run to the scene's last step (see :func:`orchestrator.models.driver.run_steps`)."""
-        return run_steps(self, progress)
+        return run_steps(self, progress, plot)
 
 
-def run_slice(scene: Scene, out: str | Path, resume: bool = False, progress: bool = True) -> RunResult:
-    """Run (or resume) the slice model of ``scene`` in ``out``."""
-    return SliceRun(scene, out, resume).run(progress)
+def run_slice(
+    scene: Scene, out: str | Path, resume: bool = False, progress: bool = True, plot: bool = True
+) -> RunResult:
+    """Run (or resume) the slice model of ``scene`` in ``out`` (``plot``: the loop's PNG)."""
+    return SliceRun(scene, out, resume).run(progress, plot)

@@ -73,14 +73,22 @@ class History:
             w.writerows({k: _fmt(r.get(k)) for k in self.columns} for r in rows)
         os.replace(tmp, self.path)
 
-    def append(self, row: Mapping[str, float | None]) -> None:
-        """Append one row and force it to disk."""
+    def append(self, row: Mapping[str, float | None], sync: bool = True) -> None:
+        """Append one row; with ``sync``, force the file to disk (a run that checkpoints
+        less often than it steps syncs with :meth:`sync` before each checkpoint: an fsync
+        costs more than a step of the slice model)."""
         unknown = set(row) - set(self.columns)
         if unknown:
             raise ValueError(f"row has columns {sorted(unknown)} not in the history")
         with self.path.open("a", newline="") as f:
             csv.writer(f).writerow([_fmt(row.get(k)) for k in self.columns])
-            f.flush()
+            if sync:
+                f.flush()
+                os.fsync(f.fileno())
+
+    def sync(self) -> None:
+        """Force the rows appended so far to disk."""
+        with self.path.open("a") as f:
             os.fsync(f.fileno())
 
     def arrays(self) -> dict[str, np.ndarray]:

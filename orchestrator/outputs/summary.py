@@ -55,15 +55,16 @@ def cycle_figures(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, Any]:
 
 
 def finish_summary(
-    scene: Scene, h: Mapping[str, np.ndarray], out: Path, summary: dict, model: str = ""
+    scene: Scene, h: Mapping[str, np.ndarray], out: Path, summary: dict, model: str = "", plot: bool = True
 ) -> dict:
     """Add the steady-cycle figures of a run's history to ``summary`` (or, with less than
-    one full cycle, ``efficiency = nan`` and a note), plot its hysteresis loop (titled with
-    ``model`` when given) and write ``summary.json``."""
+    one full cycle, ``efficiency = nan`` and a note), with ``plot`` plot its hysteresis loop
+    (titled with ``model`` when given) and write ``summary.json``."""
     try:
         summary |= cycle_figures(scene, h)
         title = f"{scene.name} ({model}): Sigma = {summary['efficiency']:.4f}" if model else None
-        plot_hysteresis(scene, h, Path(out) / HYSTERESIS_FILE, title=title)
+        if plot:
+            plot_hysteresis(scene, h, Path(out) / HYSTERESIS_FILE, title=title)
     except ValueError as exc:  # less than one full cycle
         summary["efficiency"] = float("nan")
         summary["note"] = str(exc)
@@ -90,6 +91,8 @@ def plot_hysteresis(scene: Scene, h: Mapping[str, np.ndarray], path: Path, title
     cyc = steady_cycle(h["t"], scene.period)
     strain, stress = -np.asarray(h["strain"]), -np.asarray(h["stress_avg"]) / 1e6
     fig, ax = plt.subplots(figsize=(5.5, 4.2), dpi=120)
+    # fixed margins: tight_layout draws the figure twice, a third of a cached slice run
+    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.12, top=0.92)
     ax.plot(strain, stress, color="0.75", lw=1, label="whole run")
     ax.plot(strain[cyc], stress[cyc], "o-", color="C0", ms=3, lw=1.5, label="steady cycle")
     ax.set_xlabel("compressive engineering strain  -v/(H/2)")
@@ -98,7 +101,6 @@ def plot_hysteresis(scene: Scene, h: Mapping[str, np.ndarray], path: Path, title
     ax.set_title(title or f"{scene.name}: Sigma = {ce.efficiency:.4f}")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left")
-    fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
     return Path(path)

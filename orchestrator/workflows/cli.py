@@ -237,7 +237,9 @@ def _outcome_line(outcome: SweepOutcome) -> str:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from orchestrator.workflows.sweep import POINTS_DIR, load_sweep, run_sweep
+    import functools
+
+    from orchestrator.workflows.sweep import POINTS_DIR, load_sweep, run_point, run_sweep
 
     check_out_dir(args.out)
     sweep = load_sweep(args.sweep)
@@ -248,7 +250,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     )
     try:
         outcome = run_sweep(
-            sweep, args.out, workers=args.workers, progress=not args.quiet, scheduler=args.scheduler
+            sweep,
+            args.out,
+            workers=args.workers,
+            progress=not args.quiet,
+            runner=functools.partial(run_point, loops=args.loops),
+            scheduler=args.scheduler,
         )
     except KeyboardInterrupt:
         return _interrupted("sweep", args.out)
@@ -508,6 +515,12 @@ def build_parser() -> argparse.ArgumentParser:
         "workers",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--loops",
+        action="store_true",
+        help="draw each point's hysteresis loop (points/<id>/hysteresis.png; off: a third "
+        "of a cached slice point's time, and history.csv holds the loop)",
+    )
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser(

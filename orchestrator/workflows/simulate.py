@@ -33,6 +33,7 @@ def run_scene(
     progress: bool = True,
     existing_case: bool = False,
     check: bool = True,
+    plot: bool = True,
 ) -> RunResult:
     """Run (or resume) ``scene`` in ``out`` with the model its fidelity names.
 
@@ -40,6 +41,9 @@ def run_scene(
     ----------
     check : bool
         Run the up-front feasibility check first (a sweep has checked all its points).
+    plot : bool
+        Draw the hysteresis loop (``hysteresis.png``; a third of a slice run's time when its
+        section table is cached).
 
     Raises
     ------
@@ -64,11 +68,13 @@ def run_scene(
         if scene.numerics.fidelity == "slice":
             from orchestrator.models.slice import run_slice
 
-            result = run_slice(scene, out, resume=resume, progress=progress)
+            result = run_slice(scene, out, resume=resume, progress=progress, plot=plot)
         else:
             from orchestrator.models.fsi import run_coupled
 
-            result = run_coupled(scene, out, resume=resume, progress=progress, existing_case=existing_case)
+            result = run_coupled(
+                scene, out, resume=resume, progress=progress, existing_case=existing_case, plot=plot
+            )
     except RunFailed:
         _record_fidelity(Path(out), fidelity)
         raise

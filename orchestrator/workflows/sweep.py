@@ -440,13 +440,13 @@ def _point_lock(case: Path) -> Iterator[bool]:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def _run_summary(scene: Scene, case: Path, resume: bool) -> dict[str, Any]:
+def _run_summary(scene: Scene, case: Path, resume: bool, loops: bool) -> dict[str, Any]:
     from orchestrator.models.driver import RunFailed
     from orchestrator.workflows.simulate import run_scene
 
     try:
         # check=False: load_sweep has checked every point's feasibility
-        return run_scene(scene, case, resume=resume, progress=False, check=False).summary
+        return run_scene(scene, case, resume=resume, progress=False, check=False, plot=loops).summary
     except RunFailed as exc:
         try:
             summary = json.loads((case / SUMMARY_FILE).read_text())
@@ -457,7 +457,7 @@ def _run_summary(scene: Scene, case: Path, resume: bool) -> dict[str, Any]:
         return summary
 
 
-def run_point(scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
+def run_point(scene: Scene, case_dir: str, resume: bool, loops: bool = False) -> dict[str, Any]:
     """Run one point in ``case_dir`` = ``OUT/points/<id>`` (in a worker); never raises.
 
     The scene runs through :func:`orchestrator.workflows.simulate.run_scene`, so at the model its
@@ -474,6 +474,10 @@ def run_point(scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
         must be visible here (a shared filesystem for Dask workers on other machines).
     resume : bool
         Continue from the checkpoint in ``case_dir`` (a fresh run when there is none).
+    loops : bool
+        Draw the point's hysteresis loop (``hysteresis.png``). Off by default: drawing it
+        took a third of a slice point whose section table is cached, and the sweep's
+        report plots the map; ``history.csv`` holds each loop.
 
     Returns
     -------
@@ -498,7 +502,7 @@ def run_point(scene: Scene, case_dir: str, resume: bool) -> dict[str, Any]:
         else:
             with _point_lock(case) as held:
                 if held:
-                    summary = _run_summary(scene, case, resume)
+                    summary = _run_summary(scene, case, resume, loops)
                 else:
                     summary = {
                         "status": "busy",
