@@ -15,6 +15,9 @@ import subprocess
 from collections.abc import Callable, Hashable
 from pathlib import Path
 
+#: The repository (bench/..).
+REPO = Path(__file__).resolve().parents[1]
+
 
 def to_float(v) -> float:
     try:
@@ -100,3 +103,18 @@ def write_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def source_tree(version: str, into: Path) -> tuple[Path, str]:
+    """The source tree of ``version`` and its commit id (``.``: this checkout, as it is)."""
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True)
+    if version == ".":
+        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=REPO, capture_output=True, text=True)
+        return REPO, head.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", version], cwd=REPO, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    into.mkdir(parents=True)
+    archive = subprocess.run(["git", "archive", commit], cwd=REPO, capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    return into, commit

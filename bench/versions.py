@@ -24,13 +24,12 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from _common import print_table, run_budgeted, to_float, write_csv
+from _common import print_table, run_budgeted, source_tree, to_float, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -50,21 +49,6 @@ COLUMNS = [
     "stress_avg",
     "p_center",
 ]
-
-
-def _tree(version: str, into: Path) -> tuple[Path, str]:
-    """The source tree of ``version`` and its commit id (``.``: this checkout, as it is)."""
-    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
-    if version == ".":
-        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True)
-        return ROOT, head.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", version], cwd=ROOT, capture_output=True, text=True, check=True
-    ).stdout.strip()
-    into.mkdir(parents=True)
-    archive = subprocess.run(["git", "archive", commit], cwd=ROOT, capture_output=True, check=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
-    return into, commit
 
 
 def _last_row(history: Path) -> dict[str, str]:
@@ -120,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="macfsi-versions-") as tmp:
         specs = [v.split("@") for v in args.versions]
         trees = [
-            (v, *_tree(spec[0], Path(tmp) / f"src{i}"), spec[1:])
+            (v, *source_tree(spec[0], Path(tmp) / f"src{i}"), spec[1:])
             for i, (v, spec) in enumerate(zip(args.versions, specs))
         ]
         for run in range(args.repeat):
