@@ -163,7 +163,9 @@ def test_a_run_that_leaves_its_table_moves_to_the_next_level_which_the_cache_kee
     assert low == pytest.approx(right, rel=1e-6)
 
 
-@pytest.mark.parametrize("ratio, omega_mu_over_pi", [(-0.0025, 10), (-0.0025, 200), (-0.015, 10), (-0.015, 200)])
+@pytest.mark.parametrize(
+    "ratio, omega_mu_over_pi", [(-0.0025, 10), (-0.0025, 200), (-0.015, 10), (-0.015, 200)]
+)
 def test_the_pressure_estimate_bounds_the_peak_so_no_run_enlarges_its_first_table(
     tmp_path, monkeypatch, ratio, omega_mu_over_pi
 ):

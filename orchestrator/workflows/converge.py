@@ -46,6 +46,7 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
+from orchestrator.outputs.json_values import json_safe
 from orchestrator.outputs.layout import SUMMARY_FILE
 from orchestrator.problem.mesh import LEVELS, MeshLevel
 from orchestrator.problem.richardson import STATUSES, Combined, Estimate, combine, estimate
@@ -407,17 +408,6 @@ def converge(
 
 
 # ---------------------------------------------------------------------- the report
-def _plain(value: Any) -> Any:
-    """JSON without NaN: non-finite floats as null."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
-
-
 def report_data(result: ConvergeResult) -> dict[str, Any]:
     """Everything :data:`REPORT_JSON` holds (before NaN becomes null)."""
     ladder, scene = result.ladder, result.ladder.scene
@@ -568,5 +558,5 @@ def write_report(result: ConvergeResult) -> tuple[Path, Path, Path]:
     out = result.out
     md, js = out / REPORT_MD, out / REPORT_JSON
     md.write_text(report_text(result))
-    js.write_text(json.dumps(_plain(report_data(result)), indent=1) + "\n")
+    js.write_text(json.dumps(json_safe(report_data(result)), indent=1) + "\n")
     return md, js, plot_convergence(result, out / PLOT_FILE)

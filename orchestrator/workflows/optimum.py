@@ -52,6 +52,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from orchestrator.outputs.json_values import json_safe
 from orchestrator.outputs.layout import SCENE_FILE, SUMMARY_FILE, checkpoint_path
 from orchestrator.problem.maximum import MaximumResult, find_maximum
 from orchestrator.problem.mesh import LEVELS
@@ -770,14 +771,5 @@ def write_report(result: OptimumResult) -> tuple[Path, Path, Path]:
     md.write_text(report_text(result))
     js = out / REPORT_JSON
 
-    def plain(v: Any) -> Any:
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: plain(x) for k, x in v.items()}
-        if isinstance(v, list):
-            return [plain(x) for x in v]
-        return v
-
-    js.write_text(json.dumps(plain(report_data(result)), indent=1) + "\n")
+    js.write_text(json.dumps(json_safe(report_data(result)), indent=1) + "\n")
     return md, js, plot_optimum(result, out / PLOT_FILE)

@@ -59,6 +59,7 @@ from typing import Any
 
 import numpy as np
 
+from orchestrator.outputs.json_values import json_safe
 from orchestrator.outputs.layout import (
     FLUID_DIR,
     HISTORY_FILE,
@@ -677,18 +678,10 @@ def write_baseline(case: RegressionCase, run_dir: Path, baseline: Path, origin: 
         "summary": summary_figures(run_dir),
         "provenance": dict(origin),
     }
-    (tmp / BASELINE_FILE).write_text(json.dumps(_plain(record), indent=2) + "\n")
+    (tmp / BASELINE_FILE).write_text(json.dumps(json_safe(record, infinite_as_text=True), indent=2) + "\n")
     shutil.rmtree(baseline, ignore_errors=True)
     os.replace(tmp, baseline)
     return baseline
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None if math.isnan(value) else str(value)
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    return value
 
 
 # ---------------------------------------------------------------------- the command

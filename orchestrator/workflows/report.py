@@ -49,6 +49,7 @@ import numpy as np
 
 from orchestrator.outputs.energy import steady_cycle
 from orchestrator.outputs.history import read_history
+from orchestrator.outputs.json_values import json_safe
 from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.problem.scene import SECTIONS, Scene, SceneError, load_scene, scene_from_dict, scene_to_dict
 from orchestrator.workflows.sweep import POINTS_DIR, RESULTS_FILE, SWEEP_RECORD, read_results
@@ -799,19 +800,6 @@ def build_report(out: str | Path, tolerance: float | None = None, plots: bool = 
     return report
 
 
-def _json_safe(value: Any) -> Any:
-    """nan/inf -> None (strict JSON), numpy scalars -> Python numbers."""
-    if isinstance(value, Mapping):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
-
-
 def _pct(x: float | None) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{100 * x:.3g} %"
 
@@ -923,7 +911,7 @@ def write_report(out: str | Path, tolerance: float | None = None) -> tuple[dict[
     out = Path(out)
     report = build_report(out, tolerance)
     text = format_report(report)
-    safe = _json_safe(report)
+    safe = json_safe(report)
     (out / REPORT_JSON).write_text(json.dumps(safe, indent=1) + "\n")
     (out / REPORT_MD).write_text(text)
     return safe, text
