@@ -111,7 +111,7 @@ def test_a_section_solve_failure_is_named_with_the_last_amplitude_solved(monkeyp
 
 
 def test_one_ramp_per_section_answers_every_amplitude(monkeypatch, tmp_path):
-    """Ramps are cached by geometry, tube, matrix and mesh level: the 120-point efficiency
+    """Ramps are cached by geometry, tube, matrix and mesh level: the 162-point efficiency
     map (one section, six amplitudes) pays one ramp, to its largest |A/H| = 0.015, and a
     second load of it none (the ramp is in the section-table cache); the scaling pair (two
     tube/matrix moduli) two; a changed fluid needs no new ramp."""
@@ -123,7 +123,7 @@ def test_one_ramp_per_section_answers_every_amplitude(monkeypatch, tmp_path):
         return dry_ramp(s, target)
 
     monkeypatch.setattr(feasibility, "dry_ramp", counting)
-    assert len(load_sweep("cases/efficiency_map.toml").points) == 120
+    assert len(load_sweep("cases/efficiency_map.toml").points) == 162
     assert calls == [(2e9, 1e7, -0.015)]
     load_sweep("cases/efficiency_map.toml")
     assert len(calls) == 1

@@ -127,8 +127,9 @@ def test_reference_study_sweep_files_are_valid():
     same five omega*mu = 10 ... 200 pi Pa at each (mu = omega_mu / omega), fidelity auto.
     cases/scaling_pair.toml: A/H = -0.01, omega = 100 pi; (E, G, mu) = (2000 MPa, 10 MPa,
     1 Pa s) and 0.75 times that, fidelity 3d. cases/efficiency_map.toml: A/H = -0.0025 ...
-    -0.0150 (outer) x omega*mu = 10 pi ... 200 pi Pa in steps of 10 pi at omega = 100 pi,
-    fidelity auto. Values to 1e-12 relative (units conversion only)."""
+    -0.0150 (outer) x omega*mu = 10 pi ... 200 pi Pa in steps of 10 pi (the reference's
+    grid) and on to 1000 pi Pa, past the maxima, at omega = 100 pi, fidelity auto. Values to
+    1e-12 relative (units conversion only)."""
     pi, tol = math.pi, 1e-12
     s = load_sweep("cases/similarity.toml")
     assert len(s.points) == 15 and s.keys == ("loading.omega", "omega_mu")
@@ -148,12 +149,13 @@ def test_reference_study_sweep_files_are_valid():
         assert p.scene.loading.omega == pytest.approx(100 * pi, rel=tol)
 
     s = load_sweep("cases/efficiency_map.toml")
-    assert len(s.points) == 6 * 20 and s.keys == ("loading.amplitude_ratio", "omega_mu")
+    over = [10 * k for k in range(1, 21)] + [250, 300, 400, 500, 600, 800, 1000]
+    assert len(s.points) == 6 * 27 and s.keys == ("loading.amplitude_ratio", "omega_mu")
     amps = [p.scene.loading.amplitude_ratio for p in s.points]
-    assert amps == pytest.approx([-0.0025 * i for i in range(1, 7) for _ in range(20)], rel=tol)
+    assert amps == pytest.approx([-0.0025 * i for i in range(1, 7) for _ in over], rel=tol)
     omega_mu = [p.scene.loading.omega * p.scene.fluid.mu for p in s.points]
-    assert omega_mu == pytest.approx([10 * k * pi for k in range(1, 21)] * 6, rel=tol)
-    assert [p.scene.loading.omega for p in s.points] == pytest.approx([100 * pi] * 120, rel=tol)
+    assert omega_mu == pytest.approx([k * pi for k in over] * 6, rel=tol)
+    assert [p.scene.loading.omega for p in s.points] == pytest.approx([100 * pi] * 162, rel=tol)
     assert {p.scene.numerics.fidelity for p in s.points} == {"auto"}
 
 
