@@ -20,6 +20,7 @@ import math
 from pathlib import Path
 
 import pytest
+from fast_settings import FAST_SLICE as FAST
 
 from orchestrator.problem.richardson import estimate
 from orchestrator.problem.scene import load_scene
@@ -33,15 +34,6 @@ from orchestrator.workflows.optimum import (
     parse_range,
     scene_at,
 )
-
-FAST = [
-    "numerics.fidelity=slice",
-    "numerics.mesh=draft",
-    "numerics.steps_per_cycle=12",
-    "numerics.cycles=1.0",
-    "numerics.tube_element=hex1",
-    "numerics.matrix_element=hex1",
-]
 
 
 def args(*extra):

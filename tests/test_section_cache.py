@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fast_settings import FAST_SLICE as FAST
 
 from orchestrator.models import section_cache
 from orchestrator.models import slice as slice_model
@@ -30,15 +31,6 @@ from orchestrator.models.slice import SectionTable, run_slice
 from orchestrator.outputs.history import read_history
 from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.problem.scene import load_scene
-
-FAST = [
-    "numerics.fidelity=slice",
-    "numerics.mesh=draft",
-    "numerics.steps_per_cycle=12",
-    "numerics.cycles=1.0",
-    "numerics.tube_element=hex1",
-    "numerics.matrix_element=hex1",
-]
 
 
 def scene(*extra):
