@@ -26,7 +26,6 @@ scene (A/H = -0.0125, coarse) takes 5 increments, a scene past the limit about 1
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import time
 from collections.abc import Iterable
@@ -233,14 +232,7 @@ class FeasibilityCheck:
 def cached_ramp(scene: Scene, target_ratio: float) -> DryRamp:
     """:func:`dry_ramp` through the section-table cache (the same record a fresh ramp gives;
     its ``wall_time_s`` is the original ramp's)."""
-    key = json.dumps(
-        {
-            "dry_ramp": section_cache.section_key(scene),
-            "target": target_ratio,
-            "code": section_cache.code_fingerprint(),
-        },
-        sort_keys=True,
-    )
+    key = section_cache.record_key("dry_ramp", scene, target=target_ratio)
     return DryRamp(
         **section_cache.cached_json(key, lambda: dataclasses.asdict(dry_ramp(scene, target_ratio)))
     )

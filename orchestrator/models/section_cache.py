@@ -145,6 +145,12 @@ def table_key(scene: Scene, level: int, version: int, grid: tuple[int, int]) -> 
     )
 
 
+def record_key(kind: str, scene: Scene, **extra: Any) -> str:
+    """The key (JSON) of a small :func:`cached_json` record of ``scene``'s section: what it
+    is (``kind``), the section, ``extra`` (its other inputs) and the solver's source."""
+    return json.dumps({kind: section_key(scene), **extra, "code": code_fingerprint()}, sort_keys=True)
+
+
 def table_file(directory: Path, key: str) -> Path:
     return directory / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.npz"
 

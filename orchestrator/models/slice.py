@@ -616,10 +616,7 @@ def estimate_peak_pressure(scene: Scene, section: Callable[[], CrossSectionModel
     from :func:`section_probe`, through the table cache; ``section`` gives the section
     model when the probe must be computed (building one costs more than a cached run).
     """
-    key = json.dumps(
-        {"probe": section_key(scene), "v_max": v_max, "code": section_cache.code_fingerprint()},
-        sort_keys=True,
-    )
+    key = section_cache.record_key("probe", scene, v_max=v_max)
     probe = section_cache.cached_json(key, lambda: section_probe(scene, section(), v_max))
     loss, compliance, k = probe["loss"], probe["compliance"], probe["conductance"]
     omega, L = scene.loading.omega, scene.geometry.tube_half_length

@@ -155,26 +155,27 @@ def _cells(level: str) -> int:
     return LEVELS[level].solid_hexes + LEVELS[level].fluid_cells
 
 
-def parse_levels(text: str) -> tuple[str, ...]:
-    """``"coarse,medium,fine"`` -> the level names, checked (coarse to fine, at least two)."""
+def parse_levels(text: str, option: str = "--levels") -> tuple[str, ...]:
+    """``"coarse,medium,fine"`` -> the level names, checked (coarse to fine, at least two);
+    errors name ``option``."""
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     valid = ", ".join(LEVELS)
     for name in names:
         if name not in LEVELS:
-            raise ConvergeError(f"--levels {text}: unknown level {name!r}; valid: {valid}")
+            raise ConvergeError(f"{option} {text}: unknown level {name!r}; valid: {valid}")
     if len(names) < 2:
-        raise ConvergeError(f"--levels {text}: at least 2 levels are needed, e.g. coarse,medium,fine")
+        raise ConvergeError(f"{option} {text}: at least 2 levels are needed, e.g. coarse,medium,fine")
     cells = [_cells(n) for n in names]
     if any(b <= a for a, b in zip(cells, cells[1:])):
         raise ConvergeError(
-            f"--levels {text}: give distinct levels coarse to fine (cells increasing), in the order {valid}"
+            f"{option} {text}: give distinct levels coarse to fine (cells increasing), in the order {valid}"
         )
     return names
 
 
-def parse_steps(text: str) -> tuple[int, ...]:
+def parse_steps(text: str, least: int = 2) -> tuple[int, ...]:
     """``"18,36,72"`` -> steps per cycle, checked (integers in the scene's range, increasing,
-    at least two)."""
+    at least ``least``: two for a time study)."""
     lo = {f.name: f for f in dataclasses.fields(NumericsConfig)}["steps_per_cycle"].metadata["lo"]
     try:
         steps = tuple(int(s) for s in text.split(",") if s.strip())
@@ -182,8 +183,8 @@ def parse_steps(text: str) -> tuple[int, ...]:
         raise ConvergeError(
             f"--steps {text}: steps per cycle must be integers >= {lo}, e.g. 18,36,72"
         ) from None
-    if len(steps) < 2:
-        raise ConvergeError(f"--steps {text}: at least 2 values are needed, e.g. 18,36,72")
+    if len(steps) < least:
+        raise ConvergeError(f"--steps {text}: at least {least} values are needed, e.g. 18,36,72")
     if min(steps) < lo:
         raise ConvergeError(f"--steps {text}: steps per cycle must be integers >= {lo}")
     if any(b <= a for a, b in zip(steps, steps[1:])):
@@ -206,7 +207,8 @@ def build_ladder(
     levels : sequence of str
         Mesh levels of :data:`LEVELS`, coarse to fine (>= 2).
     steps : sequence of int
-        Steps per load cycle, increasing (>= 2).
+        Steps per load cycle, increasing: two or more for a time study, one for a mesh
+        study alone (its report then has no time estimate).
     fidelity : str, optional
         ``"3d"`` or ``"slice"``; default: the scene's, ``auto`` resolved once for the
         whole ladder (:func:`orchestrator.problem.fidelity.choose_fidelity`).
@@ -217,7 +219,7 @@ def build_ladder(
         A bad level, step list or fidelity (the message names the option).
     """
     levels = parse_levels(",".join(levels))
-    steps = parse_steps(",".join(str(s) for s in steps))
+    steps = parse_steps(",".join(str(s) for s in steps), least=1)
     if fidelity is not None and fidelity not in MODELS:
         raise ConvergeError(f"--fidelity {fidelity}: valid: {', '.join(MODELS)}")
     if fidelity is None and scene.numerics.fidelity == "auto":

@@ -316,17 +316,14 @@ def parse_confirm_levels(text: str) -> tuple[str, ...]:
         The message names ``--confirm-levels`` and the valid levels.
     """
     try:
-        return parse_levels(text)
+        return parse_levels(text, option="--confirm-levels")
     except ConvergeError as exc:
-        reason = str(exc).removeprefix(f"--levels {text}: ")
-        raise OptimumError(f"--confirm-levels {text}: {reason}") from None
+        raise OptimumError(str(exc)) from None
 
 
 def _confirm_ladder(scene3d: Scene, levels: Sequence[str]) -> Ladder:
     """converge's ladder of ``scene3d`` over ``levels`` at the scene's steps per cycle only
-    (a mesh study: converge's time study needs two step counts, so
-    :func:`~orchestrator.workflows.converge.build_ladder` checks the ladder with a second,
-    which is then dropped; with one step converge reports no time estimate).
+    (a mesh study: with one step count converge reports no time estimate).
 
     Raises
     ------
@@ -335,10 +332,9 @@ def _confirm_ladder(scene3d: Scene, levels: Sequence[str]) -> Ladder:
     """
     n = scene3d.numerics.steps_per_cycle
     try:
-        ladder = build_ladder(scene3d, levels, (n, n + 1), fidelity="3d")
+        return build_ladder(scene3d, levels, (n,), fidelity="3d")
     except ConvergeError as exc:
         raise OptimumError(f"--confirm-levels {','.join(levels)}: {exc}") from None
-    return dataclasses.replace(ladder, steps=(n,))
 
 
 def _lookup(raw: dict[str, Any], key: str) -> Any:
