@@ -35,6 +35,7 @@ from .loads import DeadTraction, FacetSet, FollowerPressure, Loads
 from .materials import Material, NeoHookean, SaintVenantKirchhoff
 from .model import SolidModel, node_dofs
 from .outputs import *  # noqa: F403 - the output functions, listed in outputs.__all__
+from .section import EdgePressure, EdgeSet, SectionModel
 from .solvers import DynamicOptions, DynamicSolver, NewtonOptions, SolveInfo, StaticSolver
 from .state import SolidState
 
@@ -43,6 +44,9 @@ __all__ = [
     "SaintVenantKirchhoff",
     "NeoHookean",
     "SolidModel",
+    "SectionModel",
+    "EdgeSet",
+    "EdgePressure",
     "ELEMENTS",
     "node_dofs",
     "hex_jacobians",

@@ -32,6 +32,8 @@ from skfem.quadrature import get_quadrature
 
 __all__ = [
     "ELEMENTS",
+    "SECTION_ELEMENTS",
+    "QuadDiscretisation",
     "FACE_ELEMENTS",
     "FACE_NODE_COORDINATES",
     "HEX_FACES",
@@ -242,3 +244,53 @@ class Discretisation:
     def face_nodes(self, elements: np.ndarray, faces: np.ndarray) -> np.ndarray:
         """Nodes (K, nf) of face ``faces[k]`` (0..5, :data:`HEX_FACES`) of element ``elements[k]``."""
         return self.element_nodes[np.asarray(elements)[:, None], self._face_local[np.asarray(faces)]]
+
+
+#: Element family -> (scikit-fem quadrilateral of its cross-section, quadrature order): the
+#: family's elements with fields uniform along z (solid.section).
+SECTION_ELEMENTS: dict[str, tuple[type, int]] = {
+    "hex1": (skfem.ElementQuad1, 2),
+    "hexs2": (skfem.ElementQuadS2, 4),
+    "hex2": (skfem.ElementQuad2, 4),
+}
+
+
+class QuadDiscretisation:
+    """A scikit-fem quadrilateral mesh and the scalar basis of a family's section, as arrays.
+
+    Parameters
+    ----------
+    points : (N, 2) float
+        Mesh vertices, m (every one used by some quad).
+    quads : (M, 4) int
+        Vertex ids per element, counter-clockwise.
+    element : str
+        A key of :data:`SECTION_ELEMENTS`.
+
+    Attributes
+    ----------
+    nodes : (n_nodes, 2) float
+        Node coordinates, vertices first (node ``i < N`` is point ``i``), m.
+    element_nodes : (M, nb) int
+        Nodes of each element; the first 4 are its vertices in ``quads`` order.
+    dN : (M, nq, nb, 2) float
+        Shape-function gradients, 1/m.
+    w : (M, nq) float
+        Quadrature weight times the Jacobian determinant, m^2.
+    x_q : (M, nq, 2) float
+        Quadrature points, m.
+    """
+
+    def __init__(self, points: np.ndarray, quads: np.ndarray, element: str) -> None:
+        if element not in SECTION_ELEMENTS:
+            raise ValueError(f"element = {element!r} is not one of {', '.join(SECTION_ELEMENTS)}")
+        quad_element, order = SECTION_ELEMENTS[element]
+        mesh = skfem.MeshQuad(np.ascontiguousarray(points.T), np.ascontiguousarray(quads.T))
+        b = skfem.Basis(mesh, quad_element(), intorder=order)
+        self.element_nodes = np.ascontiguousarray(b.element_dofs.T, dtype=np.int64)
+        if not np.array_equal(self.element_nodes[:, :4], quads):
+            raise RuntimeError("scikit-fem renumbered the section's vertices")
+        self.nodes = np.ascontiguousarray(b.doflocs.T)
+        self.dN = np.ascontiguousarray(np.stack([phi[0].grad for phi in b.basis]).transpose(2, 3, 0, 1))
+        self.w = np.ascontiguousarray(b.dx)
+        self.x_q = np.ascontiguousarray(np.asarray(b.global_coordinates().value).transpose(1, 2, 0))

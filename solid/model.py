@@ -53,6 +53,29 @@ def node_dofs(nodes: np.ndarray, components: Sequence[int] = (0, 1, 2)) -> np.nd
     return (3 * nodes[:, None] + np.asarray(components, dtype=np.int64)[None]).ravel()
 
 
+def mixed_regions(
+    materials: Sequence[Material], mean_dilatation: bool | Sequence[bool] | None
+) -> tuple[bool, ...]:
+    """Per region: whether its volumetric energy is mixed (condensed element pressure).
+
+    None: where the material has a volumetric part (Neo-Hookean); a bool: there, if True; a
+    sequence: one flag per region (True only for materials with a volumetric part).
+    """
+    nreg = len(materials)
+    if mean_dilatation is None:
+        md = [bool(m.has_volumetric) for m in materials]
+    elif isinstance(mean_dilatation, bool):
+        md = [mean_dilatation and m.has_volumetric for m in materials]
+    else:
+        md = [bool(x) for x in mean_dilatation]
+        if len(md) != nreg:
+            raise ValueError("mean_dilatation needs one flag per region")
+    for r, (flag, m) in enumerate(zip(md, materials)):
+        if flag and not m.has_volumetric:
+            raise ValueError(f"region {r}: mean dilatation needs a material with a volumetric part")
+    return tuple(md)
+
+
 @dataclass
 class _Eval:
     F: np.ndarray  #: (m, q, 3, 3)
@@ -75,7 +98,129 @@ class KernelResult:
     min_J: float  #: smallest quadrature-point J over the valid batches
 
 
-class SolidModel:
+class _Hyperelastic:
+    """The constitutive evaluation a model shares with others, whatever its element geometry.
+
+    A subclass sets ``materials``, ``mean_dilatation``, ``regions`` (element ids per
+    region), ``chunk``, ``n_elements``, ``nq``, ``w`` (M, q) quadrature weights times the
+    Jacobian determinant, ``_phi`` and ``_Minv`` (:meth:`_pressure_space`), and defines
+    ``deformation_gradient(u, elems) -> (m, q, 3, 3)``.
+    """
+
+    materials: tuple[Material, ...]
+    mean_dilatation: tuple[bool, ...]
+    regions: list[np.ndarray]
+    chunk: int
+    n_elements: int
+    nq: int
+    w: np.ndarray
+    _phi: np.ndarray
+    _Minv: np.ndarray
+
+    def deformation_gradient(self, u: np.ndarray, elems: np.ndarray | slice = slice(None)) -> np.ndarray:
+        raise NotImplementedError
+
+    @staticmethod
+    def _pressure_space(w: np.ndarray, x_q: np.ndarray, linear: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Element pressure modes at the quadrature points (M, q, k) and their inverse Gram
+        matrices, from the weights ``w`` (M, q) and the points ``x_q`` (M, q, d): constants, or
+        (``linear``) 1 and the d coordinates about the element centroid, scaled by its size."""
+        if not linear:
+            phi = np.ones(w.shape + (1,))
+        else:
+            V = w.sum(axis=1)
+            size = np.cbrt(V) if x_q.shape[-1] == 3 else V ** (1.0 / x_q.shape[-1])  # conditioning
+            centre = np.einsum("eq,eqi->ei", w, x_q) / V[:, None]
+            rel = (x_q - centre[:, None, :]) / size[:, None, None]
+            phi = np.concatenate([np.ones(w.shape + (1,)), rel], axis=2)
+        gram = np.einsum("eq,eqk,eql->ekl", w, phi, phi)
+        return phi, np.linalg.inv(gram)
+
+    def _batches(self):
+        for r, idx in enumerate(self.regions):
+            for s in range(0, len(idx), self.chunk):
+                yield r, idx[s : s + self.chunk]
+
+    def _dilatation(self, e: np.ndarray, J: np.ndarray) -> np.ndarray:
+        """Projected dilatation ``Pi J`` at the quadrature points (m, q)."""
+        phi, Minv = self._phi[e], self._Minv[e]
+        # Pi J = 1 + Pi (J - 1): exactly 1 in the reference configuration (no round-off pressure)
+        moments = np.einsum("eq,eqk->ek", self.w[e] * (J - 1.0), phi)
+        return 1.0 + np.einsum("eqk,ekl,el->eq", phi, Minv, moments)
+
+    def _constitutive(self, r: int, e: np.ndarray, u: np.ndarray, need_D: bool = True) -> _Eval | None:
+        """Stress, tangent and energy of region r's elements ``e``; None if some J or Pi J <= 0."""
+        F = self.deformation_gradient(u, e)
+        J = det3(F)
+        w = self.w[e]
+        mixed = self.mean_dilatation[r]
+        theta = self._dilatation(e, J) if mixed else None
+        if not (np.all(J > 0) and np.all(np.isfinite(J)) and (theta is None or np.all(theta > 0))):
+            return None
+        m, q = J.shape
+        mat = self.materials[r]
+        Ff = F.reshape(-1, 3, 3)
+        H = None
+        if theta is None:
+            W, S, D = full_stress_tangent(mat, Ff)
+            We = (W.reshape(m, q) * w).sum(axis=1)
+        else:
+            phi, Minv = self._phi[e], self._Minv[e]
+            W, S, D = mat.pointwise(Ff)
+            U, dU, ddU = (x.reshape(m, q) for x in mat.volumetric(theta.ravel()))
+            modes = np.einsum("ekl,el->ek", Minv, np.einsum("eq,eqk->ek", w * dU, phi))
+            p = np.einsum("eqk,ek->eq", phi, modes)  # element pressure, Pa
+            a = (p * J).ravel()
+            if need_D:
+                D = np.array(D)
+                add_pressure_terms(S, D, inv3(Ff.transpose(0, 2, 1) @ Ff), a, a)
+                H = Minv @ np.einsum("eq,eqk,eql->ekl", w * ddU, phi, phi) @ Minv
+            else:
+                S = S + a[:, None, None] * inv3(Ff.transpose(0, 2, 1) @ Ff)
+            We = ((W.reshape(m, q) + U) * w).sum(axis=1)
+        return _Eval(F, J, theta, w, We, S.reshape(m, q, 3, 3), D, H)
+
+    def strain_energy(self, u: np.ndarray) -> float:
+        """Total stored energy, J (nan if some element is inverted)."""
+        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
+        parts = [self._constitutive(r, e, u, need_D=False) for r, e in self._batches()]
+        return float("nan") if any(p is None for p in parts) else float(sum(p.W.sum() for p in parts))
+
+    def jacobian_range(self, u: np.ndarray) -> dict[int, dict[str, float]]:
+        """Per region: min/max of J at the quadrature points and of the projected dilatation ``Pi J``."""
+        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
+        out: dict[int, dict[str, float]] = {}
+        for r, e in self._batches():
+            J = det3(self.deformation_gradient(u, e))
+            theta = self._dilatation(e, J)
+            d = out.setdefault(
+                r, {"min_J": np.inf, "max_J": -np.inf, "min_theta": np.inf, "max_theta": -np.inf}
+            )
+            d["min_J"] = min(d["min_J"], float(J.min()))
+            d["max_J"] = max(d["max_J"], float(J.max()))
+            d["min_theta"] = min(d["min_theta"], float(theta.min()))
+            d["max_theta"] = max(d["max_theta"], float(theta.max()))
+        return out
+
+    def second_piola_kirchhoff(self, u: np.ndarray) -> np.ndarray:
+        """S at the quadrature points (M, q, 3, 3), Pa (element pressure in mixed regions)."""
+        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
+        out = np.full((self.n_elements, self.nq, 3, 3), np.nan)
+        for r, e in self._batches():
+            ev = self._constitutive(r, e, u, need_D=False)
+            if ev is not None:
+                out[e] = ev.S
+        return out
+
+    def cauchy_stress(self, u: np.ndarray) -> np.ndarray:
+        """Cauchy stress at the quadrature points (M, q, 3, 3), Pa."""
+        F = self.deformation_gradient(np.asarray(u).reshape(-1, 3))
+        S = self.second_piola_kirchhoff(u)
+        J = det3(F)
+        return F @ S @ F.transpose(0, 1, 3, 2) / J[..., None, None]
+
+
+class SolidModel(_Hyperelastic):
     """Mesh, element family, materials and the precomputed quadrature data.
 
     Parameters
@@ -134,18 +279,7 @@ class SolidModel:
                 f"element_region must lie in 0..{len(self.materials) - 1} (one material per region)"
             )
         nreg = len(self.materials)
-        if mean_dilatation is None:
-            md = [bool(m.has_volumetric) for m in self.materials]
-        elif isinstance(mean_dilatation, bool):
-            md = [mean_dilatation and m.has_volumetric for m in self.materials]
-        else:
-            md = [bool(x) for x in mean_dilatation]
-            if len(md) != nreg:
-                raise ValueError("mean_dilatation needs one flag per region")
-        for r, (flag, m) in enumerate(zip(md, self.materials)):
-            if flag and not m.has_volumetric:
-                raise ValueError(f"region {r}: mean dilatation needs a material with a volumetric part")
-        self.mean_dilatation = tuple(md)
+        self.mean_dilatation = mixed_regions(self.materials, mean_dilatation)
         det0 = np.linalg.det(hex_jacobians(vertices, self.hexes))
         if not np.all(det0 > 0):
             bad = np.unique(np.nonzero(det0 <= 0)[0])
@@ -174,7 +308,7 @@ class SolidModel:
             self.n_elements, self.nb, -1
         )
         self.regions = [np.flatnonzero(self.element_region == r) for r in range(nreg)]
-        self._phi, self._Minv = self._pressure_space(disc, PRESSURE_MODES[element])
+        self._phi, self._Minv = self._pressure_space(disc.w, disc.x_q, PRESSURE_MODES[element] > 1)
         self._Ke: np.ndarray | None = None
         log.info(
             "SolidModel: %s, %d nodes, %d hexes, %d regions, mixed pressure %s",
@@ -184,20 +318,6 @@ class SolidModel:
             nreg,
             self.mean_dilatation,
         )
-
-    @staticmethod
-    def _pressure_space(disc: Discretisation, modes: int) -> tuple[np.ndarray, np.ndarray]:
-        """Element pressure modes at the quadrature points (M, q, k) and their inverse Gram matrices."""
-        w = disc.w
-        if modes == 1:
-            phi = np.ones(w.shape + (1,))
-        else:  # 1, x, y, z about the element centroid, scaled by its size (conditioning)
-            V = w.sum(axis=1)
-            centre = np.einsum("eq,eqi->ei", w, disc.x_q) / V[:, None]
-            rel = (disc.x_q - centre[:, None, :]) / np.cbrt(V)[:, None, None]
-            phi = np.concatenate([np.ones(w.shape + (1,)), rel], axis=2)
-        gram = np.einsum("eq,eqk,eql->ekl", w, phi, phi)
-        return phi, np.linalg.inv(gram)
 
     # ------------------------------------------------------------------ queries
     def face_nodes(self, quads: np.ndarray) -> np.ndarray:
@@ -210,54 +330,10 @@ class SolidModel:
         return np.asarray(values)[: self.n_vertices]
 
     # ------------------------------------------------------------------ kernel
-    def _batches(self):
-        for r, idx in enumerate(self.regions):
-            for s in range(0, len(idx), self.chunk):
-                yield r, idx[s : s + self.chunk]
-
     def deformation_gradient(self, u: np.ndarray, elems: np.ndarray | slice = slice(None)) -> np.ndarray:
         """F at the quadrature points of ``elems``: (m, q, 3, 3)."""
         ue = u.reshape(-1, 3)[self.element_nodes[elems]]  # (m, a, i)
         return np.eye(3) + ue.transpose(0, 2, 1)[:, None] @ self.dNdX[elems]
-
-    def _dilatation(self, e: np.ndarray, J: np.ndarray) -> np.ndarray:
-        """Projected dilatation ``Pi J`` at the quadrature points (m, q)."""
-        phi, Minv = self._phi[e], self._Minv[e]
-        # Pi J = 1 + Pi (J - 1): exactly 1 in the reference configuration (no round-off pressure)
-        moments = np.einsum("eq,eqk->ek", self.w[e] * (J - 1.0), phi)
-        return 1.0 + np.einsum("eqk,ekl,el->eq", phi, Minv, moments)
-
-    def _constitutive(self, r: int, e: np.ndarray, u: np.ndarray, need_D: bool = True) -> _Eval | None:
-        """Stress, tangent and energy of region r's elements ``e``; None if some J or Pi J <= 0."""
-        F = self.deformation_gradient(u, e)
-        J = det3(F)
-        w = self.w[e]
-        mixed = self.mean_dilatation[r]
-        theta = self._dilatation(e, J) if mixed else None
-        if not (np.all(J > 0) and np.all(np.isfinite(J)) and (theta is None or np.all(theta > 0))):
-            return None
-        m, q = J.shape
-        mat = self.materials[r]
-        Ff = F.reshape(-1, 3, 3)
-        H = None
-        if theta is None:
-            W, S, D = full_stress_tangent(mat, Ff)
-            We = (W.reshape(m, q) * w).sum(axis=1)
-        else:
-            phi, Minv = self._phi[e], self._Minv[e]
-            W, S, D = mat.pointwise(Ff)
-            U, dU, ddU = (x.reshape(m, q) for x in mat.volumetric(theta.ravel()))
-            modes = np.einsum("ekl,el->ek", Minv, np.einsum("eq,eqk->ek", w * dU, phi))
-            p = np.einsum("eqk,ek->eq", phi, modes)  # element pressure, Pa
-            a = (p * J).ravel()
-            if need_D:
-                D = np.array(D)
-                add_pressure_terms(S, D, inv3(Ff.transpose(0, 2, 1) @ Ff), a, a)
-                H = Minv @ np.einsum("eq,eqk,eql->ekl", w * ddU, phi, phi) @ Minv
-            else:
-                S = S + a[:, None, None] * inv3(Ff.transpose(0, 2, 1) @ Ff)
-            We = ((W.reshape(m, q) + U) * w).sum(axis=1)
-        return _Eval(F, J, theta, w, We, S.reshape(m, q, 3, 3), D, H)
 
     def kernel(self, u: np.ndarray, tangent: bool = True) -> KernelResult:
         """Internal force vector and (optionally) element tangent matrices at displacement ``u``.
@@ -321,42 +397,3 @@ class SolidModel:
         for i in range(3):
             Me[:, :, i, :, i] = Mab
         return Me.reshape(self.n_elements, 3 * self.nb, 3 * self.nb)
-
-    def strain_energy(self, u: np.ndarray) -> float:
-        """Total stored energy, J (nan if some element is inverted)."""
-        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
-        parts = [self._constitutive(r, e, u, need_D=False) for r, e in self._batches()]
-        return float("nan") if any(p is None for p in parts) else float(sum(p.W.sum() for p in parts))
-
-    def jacobian_range(self, u: np.ndarray) -> dict[int, dict[str, float]]:
-        """Per region: min/max of J at the quadrature points and of the projected dilatation ``Pi J``."""
-        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
-        out: dict[int, dict[str, float]] = {}
-        for r, e in self._batches():
-            J = det3(self.deformation_gradient(u, e))
-            theta = self._dilatation(e, J)
-            d = out.setdefault(
-                r, {"min_J": np.inf, "max_J": -np.inf, "min_theta": np.inf, "max_theta": -np.inf}
-            )
-            d["min_J"] = min(d["min_J"], float(J.min()))
-            d["max_J"] = max(d["max_J"], float(J.max()))
-            d["min_theta"] = min(d["min_theta"], float(theta.min()))
-            d["max_theta"] = max(d["max_theta"], float(theta.max()))
-        return out
-
-    def second_piola_kirchhoff(self, u: np.ndarray) -> np.ndarray:
-        """S at the quadrature points (M, q, 3, 3), Pa (element pressure in mixed regions)."""
-        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
-        out = np.full((self.n_elements, self.nq, 3, 3), np.nan)
-        for r, e in self._batches():
-            ev = self._constitutive(r, e, u, need_D=False)
-            if ev is not None:
-                out[e] = ev.S
-        return out
-
-    def cauchy_stress(self, u: np.ndarray) -> np.ndarray:
-        """Cauchy stress at the quadrature points (M, q, 3, 3), Pa."""
-        F = self.deformation_gradient(np.asarray(u).reshape(-1, 3))
-        S = self.second_piola_kirchhoff(u)
-        J = det3(F)
-        return F @ S @ F.transpose(0, 1, 3, 2) / J[..., None, None]

@@ -296,7 +296,9 @@ class _Engine:
             info.t_solve += self.lin.t_solve - t0
             alpha, accepted = 1.0, None
             for _ in range(o.max_backtracks + 1):
-                trial = system(u + alpha * du, alpha == 1.0 and not modified)
+                # residual only: the tangent is assembled when a further iteration needs it
+                # (none does after the last, and a converged solve ends there)
+                trial = system(u + alpha * du, False)
                 if trial.valid:
                     rt = float(np.linalg.norm(trial.r[free]))
                     if (
@@ -444,6 +446,33 @@ class StaticSolver:
         dt = t - state.t  # quasi-static sequence: backward-difference velocity and acceleration
         v = (u - state.u) / dt
         return state.replace(u=u, v=v, a=(v - state.v) / dt, t=t), info
+
+    def linear_response(
+        self,
+        state: SolidState,
+        d_fixed: np.ndarray,
+        loads: Loads | None = None,
+        *,
+        factor_tag: object = "static",
+    ) -> np.ndarray:
+        """The first-order change of the equilibrium ``state`` (under ``loads``) per unit
+        change ``d_fixed`` of the prescribed values: ``du`` (n, 3) with ``du[fixed] = d_fixed``
+        and ``K_ff du_f = -K_fD d_fixed``, the tangent at ``state``. One assembly and one
+        factorization, stored under ``factor_tag`` (modified Newton's next solve under that
+        tag starts from it); e.g. a derivative with respect to a prescribed strain.
+        """
+        eng, info = self.engine, SolveInfo()
+        d = np.asarray(d_fixed, dtype=np.float64).ravel()
+        if d.shape != (len(eng.fixed),):
+            raise ValueError(f"d_fixed must have {len(eng.fixed)} entries (one per fixed dof)")
+        s = _Sys(*eng.assemble(state.u.ravel(), _as_combo(loads), True, info))
+        if not s.valid:
+            raise ValueError("linear_response: the state has inverted elements")
+        eng._factorize(s, factor_tag, info)
+        du = np.zeros(self.model.ndof)
+        du[eng.free] = eng.lin.solve(-(eng._fd_matrix @ d))
+        du[eng.fixed] = d
+        return du.reshape(-1, 3)
 
 
 class DynamicSolver:
