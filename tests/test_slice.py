@@ -72,6 +72,43 @@ def test_deformed_conductance_follows_the_wall(section):
     assert phi_axis == pytest.approx(0.5 * (0.6 * 0.05e-3) ** 2, rel=0.002)
 
 
+def test_duct_problem_is_scikit_fems_assembly(section):
+    """The vectorised duct problem on a deformed cavity (the affine motion above plus a
+    random 1 um wall motion) equals scikit-fem's Q1 Laplace and unit-load assembly with the
+    wall condensed: conductance and phi to 1e-12 (measured 6e-16 and 4e-15)."""
+    import skfem
+    from skfem.models.poisson import laplace, unit_load
+
+    wall = section._cav_points[section._wall_cav]
+    motion = wall * np.array([0.6 - 1.0, 0.9 - 1.0]) + np.random.default_rng(0).normal(size=wall.shape) * 1e-6
+    k, phi_axis = section.duct(motion)
+    disp = np.zeros_like(section._cav_points)
+    disp[section._wall_cav] = motion
+    for c, (free, lu, coupling) in enumerate(section._extension):
+        disp[free, c] = lu.solve(-(coupling @ motion[:, c]))
+    mesh = skfem.MeshQuad((section._cav_points + disp).T.copy(), section._cav_quads.T.copy())
+    basis = skfem.Basis(mesh, skfem.ElementQuad1(), intorder=3)
+    A, b = laplace.assemble(basis), unit_load.assemble(basis)
+    phi = skfem.solve(*skfem.condense(A, b, D=section._wall_cav))
+    assert k == pytest.approx(b @ phi, rel=1e-12)
+    assert phi_axis == pytest.approx(phi[section._axis], rel=1e-12)
+
+
+def test_axial_derivatives_are_those_of_nonlinear_solves(section):
+    """The table's d/d eps at peak compression under G/4 (central differences of the
+    section values along the tangent response, one linear solve) equal central differences
+    of nonlinear solves at eps = +-1e-6 to 1e-8 (measured 7e-10 at most, the top force's;
+    at +-1e-5 the nonlinear differences are 1.4e-7 off, their h^2 error. The forward
+    difference at 1e-4, the table's until version 6, was 2e-5 to 2e-3 off)."""
+    s = scene()
+    v, p, h = s.amplitude, 0.25 * s.matrix.G, 1e-6
+    sec = section.solve(section.solve(section.initial_state(), v, 0.0).state, v, p, 0.0)
+    d = section.axial_derivatives(sec, p)
+    plus, minus = (section.solve(sec.state, v, p, p, eps=e).values for e in (h, -h))
+    for name in slice_model.AXIAL_FIELDS:
+        assert d[name] == pytest.approx((plus[name] - minus[name]) / (2 * h), rel=1e-8), name
+
+
 def test_section_equals_the_3d_dry_cell(section, tmp_path):
     """Prismatic cell, u_z = 0 at both ends, no fluid: the 3D solution is plane strain, so the
     3D dry cell's top force and cavity volume are the section's per-length values x L_T

@@ -32,6 +32,7 @@ Outputs are those of ``macfsi run`` (``history.csv``, ``summary.json``, ``hyster
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import logging
@@ -59,7 +60,7 @@ from orchestrator.models.driver import (
     run_steps,
     track_closure,
 )
-from orchestrator.models.solid_cell import solid_model
+from orchestrator.models.solid_cell import section_model
 from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint
 from orchestrator.outputs.history import History
 from orchestrator.outputs.layout import HISTORY_FILE, SLICE_TABLE_FILE
@@ -68,16 +69,15 @@ from orchestrator.problem.mesh import CAVITY, MATRIX, SectionMeshes, build_secti
 from orchestrator.problem.scene import Scene, SceneError
 from orchestrator.problem.time_schemes import rate_terms
 from solid import (
-    FacetSet,
-    FollowerPressure,
+    EdgePressure,
+    EdgeSet,
     Loads,
     NewtonOptions,
     SolidState,
     StaticSolver,
-    enclosed_volume,
     jacobian_range,
+    nodal_reactions,
     node_dofs,
-    reaction_force,
     strain_energy,
 )
 
@@ -86,7 +86,7 @@ log = logging.getLogger(__name__)
 logging.getLogger("skfem").setLevel(logging.WARNING)
 
 #: Bump when the section computation changes: cached tables of other versions are rebuilt.
-TABLE_VERSION = 6
+TABLE_VERSION = 7
 #: Section table fields (per unit length of the quarter section, SI).
 FIELDS = (
     "area",
@@ -101,9 +101,17 @@ FIELDS = (
 )
 #: Fields whose axial-strain derivative is tabulated too (generalized plane strain).
 AXIAL_FIELDS = ("area", "force", "axial_force", "conductance", "phi_center", "closure")
-#: Axial strain of the finite-difference derivatives (the response is linear at this size).
-AXIAL_STEP = 1e-4
+#: Axial strain of the central differences along the tangent response. The derivatives
+#: agree with central differences of nonlinear solves at +-1e-6 to 7e-10 (tests/test_slice.py);
+#: the forward difference of a nonlinear solve at 1e-4, used up to table version 6, was off
+#: by 2e-5 (area) to 2e-3 (conductance).
+AXIAL_STEP = 1e-6
 #: Grid sizes of the section table: top displacements x pressures (odd: p = 0 is a node).
+#: Against 9 x 9, over slice runs at omega*mu = 10 pi, 200 pi Pa and the default scene, 7
+#: pressures move Sigma by 3e-10 and the peak closure by 1e-9, and 5 by 8.5e-9 and 4e-8; but
+#: in the closing regression case (|p| to 28 MPa in a 164 MPa table) the mid-length closure
+#: before the stop is 0.050 with 7, 0.054 with 9 and 0.088 with 5. 7 displacements would
+#: move Sigma by 1.5e-7 and the peak closure by 2e-4.
 N_DISPLACEMENT, N_PRESSURE = 9, 7
 #: Least pressure range of the table / estimated peak |p|; the table grows if the run
 #: leaves it. 1: the estimate is a bound (measured peak / estimate 0.69-0.70 over omega*mu =
@@ -155,30 +163,35 @@ class CrossSectionModel:
         from skfem.models.poisson import laplace
 
         self.scene, self.meshes = scene, meshes
-        m = meshes.solid
-        self.model = solid_model(scene, m)
-        z = self.model.points[:, 2]
-        self.top_dofs = node_dofs(self.model.face_nodes(m.facets["top"]), [1])
+        self.model = section_model(scene, meshes)
+        m, n2 = meshes.solid, len(meshes.plane_ids)
+
+        def edges(name: str) -> np.ndarray:  # the layer's boundary quads at z = 0
+            quads = m.facets[name]
+            return quads[quads < n2].reshape(-1, 2)
+
+        self.top_dofs = node_dofs(self.model.edge_nodes(edges("top")), [1])
         fixed = [
-            node_dofs(self.model.face_nodes(m.facets["bottom"]), [1]),
-            node_dofs(self.model.face_nodes(m.facets["symmetry_x"]), [0]),
-            node_dofs(self.model.face_nodes(m.facets["outer"]), [0]),
-            node_dofs(np.arange(self.model.n_nodes), [2]),
+            node_dofs(self.model.edge_nodes(edges("bottom")), [1]),
+            node_dofs(self.model.edge_nodes(edges("symmetry_x")), [0]),
+            node_dofs(self.model.edge_nodes(edges("outer")), [0]),
+            self.model.unused_dofs,
+            [self.model.axial_dof],
             self.top_dofs,
         ]
         self.fixed = np.unique(np.concatenate(fixed))
         self._top_mask = np.isin(self.fixed, self.top_dofs)
-        # generalized plane strain: every node moves by eps * z along z; the axial force is the
-        # reaction of the face z = thickness
-        self._z_of_fixed = np.where(self.fixed % 3 == 2, z[self.fixed // 3], 0.0)
-        self.back_dofs = node_dofs(np.flatnonzero(np.isclose(z, meshes.thickness)), [2])
-        self.solver = StaticSolver(
-            self.model,
-            self.fixed,
-            NewtonOptions(follower_stiffness="full", max_cuts=4, linear_solver="scipy"),
-        )  # tiny systems
-        self.wall = FacetSet.from_quads(self.model, m.facets["interface"])
-        self.length = meshes.thickness
+        # generalized plane strain: the axial dof is eps (the model's reference length is 1 m)
+        self._axial_of_fixed = (self.fixed == self.model.axial_dof).astype(float)
+        self.back_dofs = np.array([self.model.axial_dof])
+        # Tiny systems: SuperLU. Full Newton, and modified Newton for the table's small steps
+        # along p: there the tangent of the grid's last point (from its axial response)
+        # serves the next (a table in 0.87 x the time); from rest to the amplitude at once
+        # (the pressure probe) modified Newton stalls where full Newton converges.
+        options = NewtonOptions(follower_stiffness="full", max_cuts=4, linear_solver="scipy")
+        self.solver = StaticSolver(self.model, self.fixed, options)
+        self._table_solver = StaticSolver(self.model, self.fixed, dataclasses.replace(options, modified=True))
+        self.wall = EdgeSet.from_edges(self.model, edges("interface"))
 
         # Cavity quads with plane-node ids -> local cavity numbering for scikit-fem.
         plane = meshes.plane
@@ -209,56 +222,90 @@ class CrossSectionModel:
             free = np.setdiff1d(np.arange(len(cav_ids)), np.union1d(self._wall_cav, on_plane))
             lu = scipy.sparse.linalg.splu(lap0[free][:, free].tocsc())
             self._extension.append((free, lu, lap0[free][:, self._wall_cav]))
+        self._duct = _DuctPoisson(self._cav_quads, len(cav_ids), self._wall_cav)
 
     def initial_state(self) -> SolidState:
         return SolidState.zeros(self.model.n_nodes)
 
     def solve(
-        self, start: SolidState, v: float, p: float, start_p: float | None = None, eps: float = 0.0
+        self,
+        start: SolidState,
+        v: float,
+        p: float,
+        start_p: float | None = None,
+        eps: float = 0.0,
+        previous: SolidState | None = None,
+        small_step: bool = False,
     ) -> SectionState:
         """Equilibrium at top displacement ``v`` (m), cavity pressure ``p`` (Pa) and axial
         strain ``eps`` (1; 0 is plane strain), continued from ``start`` (in equilibrium with
-        ``start_p``).
+        ``start_p``); Newton starts from the secant ``2 start - previous`` if ``previous``
+        (the state one equal step before ``start`` on a grid line) is given; ``small_step``:
+        modified Newton from the last tangent (:meth:`axial_derivatives` leaves one).
 
         Raises
         ------
         SolidFailed
             The solid's Newton did not converge (the message says how far it got).
         """
-        values = np.where(self._top_mask, v, 0.0) + eps * self._z_of_fixed
+        values = np.where(self._top_mask, v, 0.0) + eps * self._axial_of_fixed
         loads = self._loads(p)
-        state, info = self.solver.solve(
-            start, values, loads, start_loads=self._loads(start_p if start_p is not None else 0.0)
+        guess = None
+        if previous is not None:  # a third of the iterations (measured: 3 -> 2 per point)
+            guess = 2.0 * start.u - previous.u
+            guess.ravel()[self.fixed] = values
+        solver = self._table_solver if small_step else self.solver
+        state, info = solver.solve(
+            start,
+            values,
+            loads,
+            start_loads=self._loads(start_p if start_p is not None else 0.0),
+            guess=guess,
         )
         if not info.converged:
             raise SolidFailed(f"section solve at v = {v:.4g} m, p = {p:.4g} Pa: {info.message}")
         return SectionState(state, self.observe(state, p))
 
-    def _loads(self, p: float) -> Loads:
-        return Loads(pressures=(FollowerPressure(self.wall, np.full(self.wall.n_facets, p)),))
+    def axial_derivatives(self, sec: SectionState, p: float) -> dict[str, float]:
+        """d/d eps of the :data:`AXIAL_FIELDS` at the equilibrium ``sec`` (eps = 0, pressure
+        ``p``), from the values along its tangent response to the axial strain, ``u +-
+        AXIAL_STEP du/d eps`` (one tangent and one factorization, no solve): central
+        differences, but the closure's is forward. The closure is a maximum over the side
+        wall's nodes, with a kink where that node changes (at v = 0 every node ties), and its
+        forward slope is the one for stretching sections, as the nonlinear forward
+        difference of table version 6 gave it."""
+        du = AXIAL_STEP * self._table_solver.linear_response(sec.state, self._axial_of_fixed, self._loads(p))
+        plus, minus = (
+            self.observe(sec.state.replace(u=sec.state.u + s * du), p, AXIAL_FIELDS) for s in (1, -1)
+        )
+        d = {name: (plus[name] - minus[name]) / (2 * AXIAL_STEP) for name in AXIAL_FIELDS}
+        d["closure"] = (plus["closure"] - sec.values["closure"]) / AXIAL_STEP
+        return d
 
-    def observe(self, state: SolidState, p: float) -> dict[str, float]:
-        """Per-unit-length section values (see :data:`FIELDS`)."""
-        L = self.length
-        loads = self._loads(p)
-        force = reaction_force(self.model, state, self.top_dofs, loads) / L
-        axial = reaction_force(self.model, state, self.back_dofs, loads)
-        area = enclosed_volume(self.model, state, self.wall, axis=0) / L
+    def _loads(self, p: float) -> Loads:
+        return Loads(pressures=(EdgePressure(self.wall, np.full(self.wall.n_facets, p)),))
+
+    def observe(self, state: SolidState, p: float, names: tuple[str, ...] = FIELDS) -> dict[str, float]:
+        """Per-unit-length section values (see :data:`FIELDS`): those of ``names`` (at least)."""
+        reactions = nodal_reactions(self.model, state, self._loads(p))
         u = np.asarray(state.u)
-        closure = float(np.max(-u[self._side_solid, 0] / self._side_x))
         k, phi_center = self.duct(u[self._wall_solid, :2])
-        theta = jacobian_range(self.model, state)[MATRIX]
-        return {
-            "area": area,
-            "force": force,
-            "axial_force": axial,
-            "energy": strain_energy(self.model, state) / L,
+        values = {
+            "area": self.wall.enclosed_volume(self.model.points + state.u, axis=0),
+            "force": float(reactions[self.top_dofs].sum()),
+            "axial_force": float(reactions[self.back_dofs].sum()),
             "conductance": k,
             "phi_center": phi_center,
-            "closure": closure,
-            "theta_min": theta["min_theta"],
-            "theta_max": theta["max_theta"],
+            "closure": float(np.max(-u[self._side_solid, 0] / self._side_x)),
         }
+        if not set(names) <= set(values):
+            theta = jacobian_range(self.model, state)[MATRIX]
+            values |= {
+                "energy": strain_energy(self.model, state),
+                "theta_min": theta["min_theta"],
+                "theta_max": theta["max_theta"],
+            }
+        return values
 
     def duct(self, wall_displacement: np.ndarray) -> tuple[float, float]:
         """Conductance ``k = int phi dA`` (m^4) and ``phi`` on the axis (m^2) of the deformed cavity.
@@ -266,18 +313,56 @@ class CrossSectionModel:
         ``wall_displacement``: (n_wall, 2) x, y displacements of the cavity wall nodes (m);
         interior nodes follow by harmonic extension.
         """
-        import skfem
-        from skfem.models.poisson import laplace, unit_load
-
         disp = np.zeros_like(self._cav_points)
         disp[self._wall_cav] = wall_displacement
         for c, (free, lu, coupling) in enumerate(self._extension):
             disp[free, c] = lu.solve(-(coupling @ wall_displacement[:, c]))
-        mesh = skfem.MeshQuad((self._cav_points + disp).T.copy(), self._cav_quads.T.copy())
-        basis = skfem.Basis(mesh, skfem.ElementQuad1(), intorder=3)
-        A, b = laplace.assemble(basis), unit_load.assemble(basis)
-        phi = skfem.solve(*skfem.condense(A, b, D=self._wall_cav))
+        b, phi = self._duct.solve(self._cav_points + disp)
         return float(b @ phi), float(phi[self._axis])
+
+
+class _DuctPoisson:
+    """``-lap phi = 1`` in the cavity, ``phi = 0`` on its wall, on bilinear quads (scikit-fem's
+    ``ElementQuad1`` shape functions and its order-3 quadrature) for given node positions:
+    vectorised, with the sparsity fixed (a scikit-fem mesh and basis per call took 6 ms of a
+    section solve's 20 on the coarse level).
+
+    ``quads`` (M, 4) node ids, counter-clockwise; ``wall`` the nodes where phi = 0.
+    """
+
+    def __init__(self, quads: np.ndarray, n_nodes: int, wall: np.ndarray):
+        import skfem
+        from skfem.quadrature import get_quadrature
+
+        element = skfem.ElementQuad1()
+        X, self.w = get_quadrature(element.refdom, 3)
+        shapes = [element.lbasis(X, a) for a in range(4)]
+        self.N = np.stack([v for v, _ in shapes], axis=1)  # (g, a)
+        self.dN = np.stack([g for _, g in shapes], axis=2).transpose(1, 2, 0)  # (g, a, k)
+        self.quads, self.n_nodes = quads, n_nodes
+        self.free = np.setdiff1d(np.arange(n_nodes), wall)
+        index = np.full(n_nodes, -1)
+        index[self.free] = np.arange(len(self.free))
+        rows = np.broadcast_to(index[quads][:, :, None], (len(quads), 4, 4))
+        cols = rows.transpose(0, 2, 1)
+        self.keep = ((rows >= 0) & (cols >= 0)).ravel()
+        self.rows, self.cols = rows.ravel()[self.keep], cols.ravel()[self.keep]
+
+    def solve(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The load vector ``int N_a dA`` (n,) and phi (n,) on the mesh with node ``points`` (n, 2)."""
+        J = points[self.quads].transpose(0, 2, 1)[:, None] @ self.dN  # (m, g, i, k): dx_i / dxi_k
+        det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
+        inv = np.stack([J[..., 1, 1], -J[..., 0, 1], -J[..., 1, 0], J[..., 0, 0]], axis=-1)
+        inv = inv.reshape(J.shape) / det[..., None, None]  # dxi_k / dx_i
+        grad = self.dN @ inv  # (m, g, a, i)
+        wd = self.w * det
+        Ke = ((grad * wd[..., None, None]) @ grad.transpose(0, 1, 3, 2)).sum(axis=1)
+        b = np.bincount(self.quads.ravel(), weights=(wd @ self.N).ravel(), minlength=self.n_nodes)
+        n = len(self.free)
+        A = scipy.sparse.csc_matrix((Ke.ravel()[self.keep], (self.rows, self.cols)), shape=(n, n))
+        phi = np.zeros(self.n_nodes)
+        phi[self.free] = scipy.sparse.linalg.splu(A, permc_spec="MMD_AT_PLUS_A").solve(b[self.free])
+        return b, phi
 
 
 # --------------------------------------------------------------------------- the table
@@ -318,29 +403,31 @@ class SectionTable:
         names = [*FIELDS, *(f"d_{name}" for name in AXIAL_FIELDS)]
         values = {name: np.full((n_v, n_p), np.nan) for name in names}
         failed = np.zeros((n_v, n_p), bool)
-        base = section.initial_state()
+        base, base_before = section.initial_state(), None
         for i, vi in enumerate(v):
             try:
-                base = section.solve(base, vi, 0.0).state
+                solved = section.solve(base, vi, 0.0, previous=base_before).state
+                base, base_before = solved, (base if i > 0 else None)  # v[0] = 0: the start itself
             except SolidFailed as exc:  # e.g. the side walls touch: so do all larger |v|
                 log.info("section table: %s", exc)
                 failed[i:] = True
                 break
             for order in (range(mid, n_p), range(mid - 1, -1, -1)):
-                state, p_prev = base, 0.0
+                state, p_prev, before = base, 0.0, None
                 for j in order:  # outward from p = 0; past a failure every point fails
                     try:
-                        sec = section.solve(state, vi, p[j], p_prev)
-                        stretched = section.solve(sec.state, vi, p[j], p[j], eps=AXIAL_STEP)
+                        sec = section.solve(state, vi, p[j], p_prev, previous=before, small_step=True)
+                        derivatives = section.axial_derivatives(sec, p[j])
                     except SolidFailed as exc:
                         log.info("section table: %s", exc)
                         failed[i, list(order)[list(order).index(j) :]] = True
                         break
+                    before = state if j != mid else None  # the step to p[mid] = 0 is none
                     state, p_prev = sec.state, p[j]
                     for name in FIELDS:
                         values[name][i, j] = sec.values[name]
                     for name in AXIAL_FIELDS:
-                        values[f"d_{name}"][i, j] = (stretched.values[name] - sec.values[name]) / AXIAL_STEP
+                        values[f"d_{name}"][i, j] = derivatives[name]
         _fill_failed(values, failed)
         if v[-1] < v[0]:  # compression: store v ascending for the splines
             v, failed = v[::-1].copy(), failed[::-1].copy()
@@ -626,6 +713,31 @@ def estimate_peak_pressure(scene: Scene, section: Callable[[], CrossSectionModel
     return float(min(p_lub, p_lock))
 
 
+def first_table_level(scene: Scene, section: Callable[[], CrossSectionModel]) -> int:
+    """The pressure level (:func:`~orchestrator.models.section_cache.p_level`) of the first
+    table a slice run of ``scene`` uses: the level its estimated peak pressure needs."""
+    need = PRESSURE_MARGIN * max(
+        estimate_peak_pressure(scene, section, scene.amplitude), 1e-6 * scene.matrix.G
+    )
+    return section_cache.p_level(scene, need)
+
+
+def table_key(scene: Scene, level: int) -> str:
+    """The cache key of ``scene``'s section table at pressure level ``level``."""
+    return section_cache.table_key(scene, level, TABLE_VERSION, (N_DISPLACEMENT, N_PRESSURE))
+
+
+def first_table_key(scene: Scene) -> str:
+    """The cache key of the first section table a slice run of ``scene`` uses; the pressure
+    probe behind it is cached (computed here if missing: three section solves)."""
+    return table_key(
+        scene,
+        first_table_level(
+            scene, lambda: CrossSectionModel(scene, build_section_meshes(scene.geometry, scene.numerics.mesh))
+        ),
+    )
+
+
 class SliceRun:
     """One slice-model run in directory ``out`` (created, or resumed); a
     :class:`~orchestrator.models.driver.Stepper` for the run driver."""
@@ -675,17 +787,13 @@ class SliceRun:
         return CrossSectionModel(self.scene, self.meshes)
 
     def _key(self, level: int) -> str:
-        return section_cache.table_key(self.scene, level, TABLE_VERSION, (N_DISPLACEMENT, N_PRESSURE))
+        return table_key(self.scene, level)
 
     def _first_table(self) -> tuple[int, SectionTable]:
         """The pressure level the estimated peak needs, and its table; a resumed run goes
         on with the table in its directory when that is the same or a higher level (it had
         grown), so that it repeats what the straight run computes."""
-        need = PRESSURE_MARGIN * max(
-            estimate_peak_pressure(self.scene, lambda: self.section, self.scene.amplitude),
-            1e-6 * self.scene.matrix.G,
-        )
-        level = self.estimated_level = section_cache.p_level(self.scene, need)
+        level = self.estimated_level = first_table_level(self.scene, lambda: self.section)
         own = self.out / SLICE_TABLE_FILE
         for grown in range(level, level + MAX_TABLE_GROWTHS + 1):
             table = SectionTable.load(own, self._key(grown))

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from orchestrator.coupling.participants import FluidLoads, SolidFailed, SolidStep
-from orchestrator.problem.mesh import MATRIX, TUBE, CellMeshes, SolidMesh
+from orchestrator.problem.mesh import MATRIX, TUBE, CellMeshes, SectionMeshes, SolidMesh
 from orchestrator.problem.scene import Scene
 from solid import (
     DynamicOptions,
@@ -39,6 +39,7 @@ from solid import (
     NeoHookean,
     NewtonOptions,
     SaintVenantKirchhoff,
+    SectionModel,
     SolidModel,
     SolidState,
     SolveInfo,
@@ -67,6 +68,16 @@ def solid_model(scene: Scene, mesh: SolidMesh) -> SolidModel:
     """The solid model of a cell's (or a section's) mesh with the scene's materials and elements."""
     n = scene.numerics
     return SolidModel(mesh.points, mesh.hexes, mesh.region, materials(scene), element=n.tube_element)
+
+
+def section_model(scene: Scene, meshes: SectionMeshes) -> SectionModel:
+    """The slice model's cross-section in generalized plane strain: the section (face z = 0)
+    of its one-layer mesh, with the scene's materials and the elements' section."""
+    layer, n2 = meshes.solid, len(meshes.plane_ids)
+    quads = layer.hexes[:, :4]  # the bottom face, counter-clockwise (VTK order); ids < n2
+    return SectionModel(
+        layer.points[:n2, :2], quads, layer.region, materials(scene), element=scene.numerics.tube_element
+    )
 
 
 def _side_wall_probe(meshes: CellMeshes, z_target: float) -> int:
