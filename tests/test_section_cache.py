@@ -172,3 +172,31 @@ def test_the_pressure_estimate_bounds_the_peak_so_no_run_enlarges_its_first_tabl
     assert result.summary["status"] == "finished"
     assert result.summary["slice"]["table_enlargements"] == 0
     assert np.abs(read_history(result.history_path)["p_center"]).max() <= estimate
+
+
+def test_a_sweep_hands_its_workers_one_point_per_table_first(tmp_path, monkeypatch):
+    """Each table is built by the first point that needs it: a sweep submits one point per
+    distinct first table before the rest (in sweep order), so that its workers build
+    different tables at once instead of waiting for one another's. With the cache off
+    (no table is shared) the order stays the sweep's."""
+    from orchestrator.workflows.sweep import _tables_first, load_sweep
+
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
+    toml_value = {True: str, False: json.dumps}  # numbers as they are, names quoted
+    settings = "\n".join(f'"{k}" = {toml_value[v[0].isdigit()](v)}' for k, v in (e.split("=") for e in FAST))
+    path = tmp_path / "s.toml"
+    path.write_text(
+        f'base = "{Path("cases/default.toml").resolve()}"\n[set]\n{settings}\n'
+        '[grid.product]\n"loading.amplitude_ratio" = [-0.0025, -0.015]\n"fluid.mu" = [0.5, 5.0, 20.0]\n'
+    )
+    points = load_sweep(path, check=False).points
+    tasks = [(p, str(tmp_path / p.id), False) for p in points]
+    key = {p.id: slice_model.first_table_key(p.scene) for p in points}
+    distinct = list(dict.fromkeys(key.values()))
+    assert len(distinct) >= 4  # two v ranges, two or more pressure levels each
+    ordered = [p.id for p, _, _ in _tables_first(tasks)]
+    lead = ordered[: len(distinct)]
+    assert [key[i] for i in lead] == distinct
+    assert ordered[len(distinct) :] == [p.id for p in points if p.id not in lead]
+    monkeypatch.setenv(CACHE_ENV, "off")
+    assert [p.id for p, _, _ in _tables_first(tasks)] == [p.id for p in points]

@@ -524,6 +524,37 @@ def run_point(scene: Scene, case_dir: str, resume: bool, loops: bool = False) ->
     return row
 
 
+def _tables_first(tasks: list[_Task]) -> list[_Task]:
+    """``tasks`` with, first, one point per distinct slice section table (in sweep order),
+    then the rest in sweep order.
+
+    Each table is built by the first point that needs it; the others wait for it in the
+    shared cache. In sweep order the workers' first points mostly need the same table and
+    all but one wait; this way they build different tables at once (the 120-point map's
+    10 tables). Unchanged when the table cache is off.
+    """
+    from orchestrator.models import section_cache
+    from orchestrator.models.slice import first_table_key
+    from orchestrator.problem.fidelity import choose_fidelity
+
+    if section_cache.cache_dir() is None:
+        return tasks
+    first: dict[str, int] = {}
+    for i, (p, _, _) in enumerate(tasks):
+        scene = p.scene
+        if scene.numerics.fidelity == "auto":
+            scene = choose_fidelity(scene).apply(scene)
+        if scene.numerics.fidelity != "slice":
+            continue
+        try:
+            first.setdefault(first_table_key(scene), i)
+        except Exception as exc:  # the point's own run reports it
+            log.debug("no table key for %s: %s", p.id, exc)
+    lead = sorted(first.values())
+    chosen = set(lead)
+    return [tasks[i] for i in lead] + [t for i, t in enumerate(tasks) if i not in chosen]
+
+
 def _pool_results(tasks: list[_Task], runner: Callable[[Scene, str, bool], dict], workers: int) -> _Completed:
     """Run ``tasks`` in a local pool of spawned processes; yield them as they complete."""
     # spawn: clean workers (no inherited threads or BLAS state from this process)
@@ -680,6 +711,8 @@ def _run_sweep(
         if p.id not in skipped:
             case = out.resolve() / POINTS_DIR / p.id  # absolute: workers' cwd may differ
             tasks.append((p, str(case), checkpoint_path(case).exists()))
+
+    tasks = _tables_first(tasks)
 
     def write() -> None:
         ordered = [rows[p.id] for p in sweep.points if p.id in rows]
