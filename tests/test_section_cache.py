@@ -177,8 +177,9 @@ def test_the_pressure_estimate_bounds_the_peak_so_no_run_enlarges_its_first_tabl
 def test_a_sweep_hands_its_workers_one_point_per_table_first(tmp_path, monkeypatch):
     """Each table is built by the first point that needs it: a sweep submits one point per
     distinct first table before the rest (in sweep order), so that its workers build
-    different tables at once instead of waiting for one another's. With the cache off
-    (no table is shared) the order stays the sweep's."""
+    different tables at once instead of waiting for one another's; each as soon as its key
+    is known, before the later points' keys are looked up. With the cache off (no table is
+    shared) the order stays the sweep's."""
     from orchestrator.workflows.sweep import _tables_first, load_sweep
 
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
@@ -194,7 +195,12 @@ def test_a_sweep_hands_its_workers_one_point_per_table_first(tmp_path, monkeypat
     key = {p.id: slice_model.first_table_key(p.scene) for p in points}
     distinct = list(dict.fromkeys(key.values()))
     assert len(distinct) >= 4  # two v ranges, two or more pressure levels each
-    ordered = [p.id for p, _, _ in _tables_first(tasks)]
+    looked_up = []
+    monkeypatch.setattr(slice_model, "first_table_key", lambda s: looked_up.append(s) or key_of[id(s)])
+    key_of = {id(p.scene): key[p.id] for p in points}
+    order = _tables_first(tasks)
+    assert next(order)[0].id == points[0].id and len(looked_up) == 1  # submitted at once
+    ordered = [points[0].id] + [p.id for p, _, _ in order]
     lead = ordered[: len(distinct)]
     assert [key[i] for i in lead] == distinct
     assert ordered[len(distinct) :] == [p.id for p in points if p.id not in lead]

@@ -89,7 +89,7 @@ import socket
 import time
 import tomllib
 import uuid
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -524,9 +524,10 @@ def run_point(scene: Scene, case_dir: str, resume: bool, loops: bool = False) ->
     return row
 
 
-def _tables_first(tasks: list[_Task]) -> list[_Task]:
+def _tables_first(tasks: list[_Task]) -> Iterator[_Task]:
     """``tasks`` with, first, one point per distinct slice section table (in sweep order),
-    then the rest in sweep order.
+    then the rest in sweep order; lazily, so that the workers start on the first while the
+    later ones' tables are still being looked up (a pressure probe each: section solves).
 
     Each table is built by the first point that needs it; the others wait for it in the
     shared cache. In sweep order the workers' first points mostly need the same table and
@@ -538,8 +539,10 @@ def _tables_first(tasks: list[_Task]) -> list[_Task]:
     from orchestrator.problem.fidelity import choose_fidelity
 
     if section_cache.cache_dir() is None:
-        return tasks
-    first: dict[str, int] = {}
+        yield from tasks
+        return
+    keys: set[str] = set()
+    lead: set[int] = set()
     for i, (p, _, _) in enumerate(tasks):
         scene = p.scene
         if scene.numerics.fidelity == "auto":
@@ -547,19 +550,24 @@ def _tables_first(tasks: list[_Task]) -> list[_Task]:
         if scene.numerics.fidelity != "slice":
             continue
         try:
-            first.setdefault(first_table_key(scene), i)
+            key = first_table_key(scene)
         except Exception as exc:  # the point's own run reports it
             log.debug("no table key for %s: %s", p.id, exc)
-    lead = sorted(first.values())
-    chosen = set(lead)
-    return [tasks[i] for i in lead] + [t for i, t in enumerate(tasks) if i not in chosen]
+            continue
+        if key not in keys:
+            keys.add(key)
+            lead.add(i)
+            yield tasks[i]
+    yield from (t for i, t in enumerate(tasks) if i not in lead)
 
 
-def _pool_results(tasks: list[_Task], runner: Callable[[Scene, str, bool], dict], workers: int) -> _Completed:
-    """Run ``tasks`` in a local pool of spawned processes; yield them as they complete."""
+def _pool_results(
+    tasks: Iterable[_Task], runner: Callable[[Scene, str, bool], dict], workers: int
+) -> _Completed:
+    """Run ``tasks`` in a local pool of ``workers`` spawned processes; yield them as they complete."""
     # spawn: clean workers (no inherited threads or BLAS state from this process)
     pool = ProcessPoolExecutor(
-        max_workers=min(workers, len(tasks)),
+        max_workers=workers,
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_worker_init,
     )
@@ -583,7 +591,7 @@ def _pool_results(tasks: list[_Task], runner: Callable[[Scene, str, bool], dict]
 
 
 def _dask_results(
-    client: Any, tasks: list[_Task], runner: Callable[[Scene, str, bool], dict], prefix: str
+    client: Any, tasks: Iterable[_Task], runner: Callable[[Scene, str, bool], dict], prefix: str
 ) -> _Completed:
     """Submit ``tasks`` to a Dask cluster, one task per point; yield them as they complete."""
     from distributed import as_completed
@@ -712,8 +720,6 @@ def _run_sweep(
             case = out.resolve() / POINTS_DIR / p.id  # absolute: workers' cwd may differ
             tasks.append((p, str(case), checkpoint_path(case).exists()))
 
-    tasks = _tables_first(tasks)
-
     def write() -> None:
         ordered = [rows[p.id] for p in sweep.points if p.id in rows]
         _atomic_write(out / RESULTS_FILE, _csv_text(columns, ordered))
@@ -724,9 +730,9 @@ def _run_sweep(
         if not client.scheduler_info().get("workers"):
             log.warning("the Dask scheduler has no workers yet; the points wait for some")
         prefix = f"{sweep.name}-{uuid.uuid4().hex[:8]}"  # unique per run: no stale results
-        completed = _dask_results(client, tasks, runner, prefix)
+        completed = _dask_results(client, _tables_first(tasks), runner, prefix)
     elif tasks:
-        completed = _pool_results(tasks, runner, workers)
+        completed = _pool_results(_tables_first(tasks), runner, min(workers, len(tasks)))
     else:
         completed = (done for done in ())
     with (
