@@ -7,12 +7,14 @@ fluid flows along the tube as in a duct whose cross-section is the deformed cavi
 (Reynolds lubrication):
 
 * **Sections.** Finite-strain solves of the section (same materials, same elements as
-  the 3D solid, one hex layer whose every node moves by ``eps`` times its z along z)
-  give, per unit length of the quarter section, the cavity area ``a``, the top-face force
+  the 3D solid: :class:`solid.SectionModel`, the in-plane displacement on the family's
+  quadrilaterals and one axial strain, the equations of a one-layer hex mesh whose every
+  node moves by ``eps`` times its z along z) give, per unit length of the quarter
+  section, the cavity area ``a``, the top-face force
   ``f``, the solid's axial force ``N``, the stored energy ``w``, the side-wall closure and
   the conductance ``k`` of the deformed cavity: the duct-flow problem ``-lap(phi) = 1`` in
-  the cavity, ``phi = 0`` on the wall, symmetry on x = 0 and y = 0 (scikit-fem, bilinear
-  quads), ``k = int phi dA`` (m^4), so that the quarter's flow rate is
+  the cavity, ``phi = 0`` on the wall, symmetry on x = 0 and y = 0 (bilinear quads),
+  ``k = int phi dA`` (m^4), so that the quarter's flow rate is
   ``q = -(k / mu) dp/dz``. The sections are identical along z, so one table over a
   ``(v, p)`` grid (at ``eps = 0``, with the ``eps``-derivatives) serves every station; it is
   interpolated by bicubic splines. The solid has no memory (hyperelastic, quasi-static).
@@ -27,7 +29,7 @@ fluid flows along the tube as in a duct whose cross-section is the deformed cavi
   the nodal pressures each step.
 
 Outputs are those of ``macfsi run`` (``history.csv``, ``summary.json``, ``hysteresis.png``);
-``slice_table.npz`` keeps the section table. The run checkpoints every step and resumes.
+``slice_table.npz`` keeps the section table. The run checkpoints (every CHECKPOINT_INTERVAL_S of wall time and at its last step) and resumes.
 """
 
 from __future__ import annotations
@@ -684,7 +686,8 @@ def section_probe(scene: Scene, section: CrossSectionModel, v_max: float) -> dic
     tables): the dry area loss at ``v_max`` (m^2/m), the area's pressure compliance there
     (m^2/m/Pa) and the smaller conductance of the rest and the compressed cavity (m^4)."""
     s0 = section.solve(section.initial_state(), 0.0, 0.0)
-    s1 = section.solve(s0.state, v_max, 0.0)
+    # in two steps: in one, Newton at A/H = -0.0125 took 2.3 x as long (line search and a cut)
+    s1 = section.solve(section.solve(s0.state, 0.5 * v_max, 0.0).state, v_max, 0.0)
     dp_probe = 1e-3 * scene.matrix.G
     s2 = section.solve(s1.state, v_max, dp_probe, 0.0)
     return {
@@ -729,7 +732,7 @@ def table_key(scene: Scene, level: int) -> str:
 
 def first_table_key(scene: Scene) -> str:
     """The cache key of the first section table a slice run of ``scene`` uses; the pressure
-    probe behind it is cached (computed here if missing: three section solves)."""
+    probe behind it is cached (computed here if missing: four section solves)."""
     return table_key(
         scene,
         first_table_level(
