@@ -58,7 +58,7 @@ def section_values(scene, lv: mesh.MeshLevel) -> dict[str, float]:
         state = result.state
     val = result.values
     return {
-        "ndof": sec.model.ndof,
+        "free_dofs": sec.model.ndof - len(sec.fixed),  # the 2D section: x and y per node
         "stress": -val["force"] / (0.5 * scene.geometry.cell_width),
         "closure": val["closure"],
         "area_change": -(val["area"] - a0) / a0,
@@ -121,7 +121,7 @@ def main() -> None:
     for row in rows:
         for q in QUANTITIES:
             row[f"{q}_error"] = row[q] / limits[q] - 1.0 if q in limits else math.nan
-    cols = ["element", "mesh", "ndof", "time_s"]
+    cols = ["element", "mesh", "free_dofs", "time_s"]
     cols += [c for q in QUANTITIES for c in (q, f"{q}_error")]
     print_table(rows, cols, right=True)
     print()
