@@ -219,7 +219,8 @@ def test_edge_pressure_resultant_area_and_load_stiffness(family):
     """Pressure p on the left side (x = 0) of a square section stretched by lambda and
     deformed affinely: the force resultant is p lambda |edge| along +x (the solid's outward
     normal is -x), the area left of the edges is lambda x_edge |edge|, both to 1e-12; the
-    load stiffness matches central differences of the forces to 1e-7 (measured 1.3e-10)."""
+    load stiffness matches central differences of the forces to 2e-9 (measured 1.3e-10: the
+    forces are quadratic in the coordinates, so the differences are exact but for round-off)."""
     points, quads = _distorted_square(n=2, amp=0.0)
     model = SectionModel(points, quads, np.zeros(len(quads), int), [NeoHookean(10e6, 0.45)], element=family)
     left = _boundary_edges(quads)
@@ -245,7 +246,7 @@ def test_edge_pressure_resultant_area_and_load_stiffness(family):
     fm, _ = load.force_and_stiffness(x - h * d, False)
     Kd = np.einsum("kab,kb->ka", K, d.ravel()[edges.dofs])
     fd = (fp - fm) / (2 * h)
-    assert np.abs(-Kd - fd).max() <= 1e-7 * np.abs(fd).max()
+    assert np.abs(-Kd - fd).max() <= 2e-9 * np.abs(fd).max()
 
 
 def test_linear_response_is_the_derivative_of_the_equilibrium():

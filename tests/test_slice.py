@@ -75,7 +75,7 @@ def test_deformed_conductance_follows_the_wall(section):
 def test_duct_problem_is_scikit_fems_assembly(section):
     """The vectorised duct problem on a deformed cavity (the affine motion above plus a
     random 1 um wall motion) equals scikit-fem's Q1 Laplace and unit-load assembly with the
-    wall condensed: conductance and phi to 1e-12 (measured 6e-16 and 4e-15)."""
+    wall condensed: conductance and phi to 1e-13 (measured 6e-16 and 4e-15)."""
     import skfem
     from skfem.models.poisson import laplace, unit_load
 
@@ -90,8 +90,8 @@ def test_duct_problem_is_scikit_fems_assembly(section):
     basis = skfem.Basis(mesh, skfem.ElementQuad1(), intorder=3)
     A, b = laplace.assemble(basis), unit_load.assemble(basis)
     phi = skfem.solve(*skfem.condense(A, b, D=section._wall_cav))
-    assert k == pytest.approx(b @ phi, rel=1e-12)
-    assert phi_axis == pytest.approx(phi[section._axis], rel=1e-12)
+    assert k == pytest.approx(b @ phi, rel=1e-13)
+    assert phi_axis == pytest.approx(phi[section._axis], rel=1e-13)
 
 
 def test_axial_derivatives_are_those_of_nonlinear_solves(section):
