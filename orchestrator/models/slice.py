@@ -408,8 +408,8 @@ class SectionTable:
         base, base_before = section.initial_state(), None
         for i, vi in enumerate(v):
             try:
-                solved = section.solve(base, vi, 0.0, previous=base_before).state
-                base, base_before = solved, (base if i > 0 else None)  # v[0] = 0: the start itself
+                at_rest_p = section.solve(base, vi, 0.0, previous=base_before)
+                base, base_before = at_rest_p.state, (base if i > 0 else None)  # v[0] = 0: the start itself
             except SolidFailed as exc:  # e.g. the side walls touch: so do all larger |v|
                 log.info("section table: %s", exc)
                 failed[i:] = True
@@ -418,7 +418,11 @@ class SectionTable:
                 state, p_prev, before = base, 0.0, None
                 for j in order:  # outward from p = 0; past a failure every point fails
                     try:
-                        sec = section.solve(state, vi, p[j], p_prev, previous=before, small_step=True)
+                        sec = (  # p[mid] = 0: the row's own solve
+                            at_rest_p
+                            if j == mid
+                            else section.solve(state, vi, p[j], p_prev, previous=before, small_step=True)
+                        )
                         derivatives = section.axial_derivatives(sec, p[j])
                     except SolidFailed as exc:
                         log.info("section table: %s", exc)
