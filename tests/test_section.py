@@ -97,12 +97,7 @@ def _solve_layer(model, meshes, v, p, eps):
 def _section_problem(model, meshes, p):
     """The slice model's supports on the section: the solver (fixed dofs), the top's y dofs,
     the wall's edges and the cavity pressure ``p`` on them."""
-    n2 = len(meshes.plane_ids)
-
-    def edges(name):
-        quads = meshes.solid.facets[name]
-        return quads[quads < n2].reshape(-1, 2)
-
+    edges = meshes.section_edges
     top = node_dofs(model.edge_nodes(edges("top")), [1])
     fixed = np.unique(
         np.concatenate(

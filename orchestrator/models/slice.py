@@ -29,7 +29,8 @@ fluid flows along the tube as in a duct whose cross-section is the deformed cavi
   the nodal pressures each step.
 
 Outputs are those of ``macfsi run`` (``history.csv``, ``summary.json``, ``hysteresis.png``);
-``slice_table.npz`` keeps the section table. The run checkpoints (every CHECKPOINT_INTERVAL_S of wall time and at its last step) and resumes.
+``slice_table.npz`` keeps the section table. The run checkpoints (every
+CHECKPOINT_INTERVAL_S of wall time and at its last step) and resumes.
 """
 
 from __future__ import annotations
@@ -166,12 +167,7 @@ class CrossSectionModel:
 
         self.scene, self.meshes = scene, meshes
         self.model = section_model(scene, meshes)
-        m, n2 = meshes.solid, len(meshes.plane_ids)
-
-        def edges(name: str) -> np.ndarray:  # the layer's boundary quads at z = 0
-            quads = m.facets[name]
-            return quads[quads < n2].reshape(-1, 2)
-
+        edges = meshes.section_edges
         self.top_dofs = node_dofs(self.model.edge_nodes(edges("top")), [1])
         fixed = [
             node_dofs(self.model.edge_nodes(edges("bottom")), [1]),

@@ -73,10 +73,13 @@ def solid_model(scene: Scene, mesh: SolidMesh) -> SolidModel:
 def section_model(scene: Scene, meshes: SectionMeshes) -> SectionModel:
     """The slice model's cross-section in generalized plane strain: the section (face z = 0)
     of its one-layer mesh, with the scene's materials and the elements' section."""
-    layer, n2 = meshes.solid, len(meshes.plane_ids)
-    quads = layer.hexes[:, :4]  # the bottom face, counter-clockwise (VTK order); ids < n2
+    points = meshes.solid.points[: len(meshes.plane_ids), :2]
     return SectionModel(
-        layer.points[:n2, :2], quads, layer.region, materials(scene), element=scene.numerics.tube_element
+        points,
+        meshes.section_quads,
+        meshes.solid.region,
+        materials(scene),
+        element=scene.numerics.tube_element,
     )
 
 

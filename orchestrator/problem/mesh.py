@@ -585,6 +585,16 @@ class SectionMeshes:
     z: NDArray[np.float64]
     thickness: float
 
+    @property
+    def section_quads(self) -> NDArray[np.int64]:
+        """The solid's quads of the section z = 0 (counter-clockwise; solid node ids < n2)."""
+        return self.solid.hexes[:, :4]  # a hex's bottom face in VTK order
+
+    def section_edges(self, name: str) -> NDArray[np.int64]:
+        """The boundary edges (K, 2) of the section z = 0 on the solid facets ``name``."""
+        quads = self.solid.facets[name]
+        return quads[quads < len(self.plane_ids)].reshape(-1, 2)
+
 
 def build_section_meshes(
     cfg: GeometryConfig, level: str = "coarse", z_grading: float = Z_GRADING
