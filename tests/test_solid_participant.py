@@ -1,7 +1,9 @@
-"""The coupled run's solid participant: where each coupling iteration's Newton starts.
+"""The coupled run's solid participant: where each coupling iteration's Newton starts, and
+how tightly it solves.
 
 The equilibrium of a step does not depend on the start, so the starts change the answer
-only within Newton's tolerance (``NewtonOptions.rtol`` 1e-8 of the force scale).
+only within Newton's tolerance (``NewtonOptions.rtol`` of the force scale: 1e-8 here, a
+share of the coupling tolerance in a coupled run).
 """
 
 from __future__ import annotations
@@ -12,19 +14,20 @@ import numpy as np
 import pytest
 
 from orchestrator.coupling.participants import FluidLoads
-from orchestrator.models.solid_cell import CellSolid, SolidCell
+from orchestrator.models.solid_cell import SOLID_TOLERANCE_SHARE, CellSolid, SolidCell
 from orchestrator.problem.mesh import scene_meshes
 from orchestrator.problem.scene import load_scene
+from solid import NewtonOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
+DRAFT_HEX1 = ["numerics.mesh=draft", "numerics.tube_element=hex1", "numerics.matrix_element=hex1"]
+
+
 @pytest.fixture(scope="module")
 def solid() -> CellSolid:
-    scene = load_scene(
-        ROOT / "cases" / "default.toml",
-        ["numerics.mesh=draft", "numerics.tube_element=hex1", "numerics.matrix_element=hex1"],
-    )
+    scene = load_scene(ROOT / "cases" / "default.toml", DRAFT_HEX1)
     return CellSolid(SolidCell(scene, scene_meshes(scene)))
 
 
@@ -71,3 +74,31 @@ def test_no_extrapolated_start_from_rest_or_when_the_top_turns(solid):
     # at the deepest point t = T/2 the top still moves down (v < 0); the next move is back up
     fresh.state = state.replace(t=0.5 * period, v=np.full_like(state.v, -1e-3))
     assert fresh._extrapolated(0.5 * period + solid.cell.scene.time_step) is None
+
+
+@pytest.mark.parametrize("tolerance", [1e-4, 1e-3])
+def test_a_coupled_solid_solves_its_interface_to_a_share_of_the_coupling_tolerance(tolerance):
+    """A coupled run's solid (``CellSolid.create``) stops Newton at ``SOLID_TOLERANCE_SHARE``
+    x the coupling tolerance (relative to the force scale). Its interface displacement is
+    then within that share x the tolerance (relative) of a solve to 1e-11, in a step from
+    rest and in the next step under the fluid's pressure: the coupling, which accepts a
+    relative change of the tolerance, sees the solid's error at 1 % of it or less. Measured
+    (draft, hex1): 1.8e-8 and 6e-9 at tolerance 1e-4, 1.8e-8 and 9.3e-7 at 1e-3; on the
+    default coarse hex2 cell, up to 6e-7 at 1e-4 (``SOLID_TOLERANCE_SHARE``)."""
+    scene = load_scene(ROOT / "cases" / "default.toml", [*DRAFT_HEX1, f"coupling.tolerance={tolerance}"])
+    solid = CellSolid.create(scene, scene_meshes(scene))
+    cell = solid.cell
+    assert cell.newton.rtol == pytest.approx(SOLID_TOLERANCE_SHARE * tolerance, rel=1e-15)
+    tight = SolidCell(scene, solid.cell.meshes, NewtonOptions(modified=True, rtol=1e-11, utol=1e-13))
+    dt = scene.time_step
+    for t, p in ((dt, 0.0), (2 * dt, 3e5)):
+        start, start_forces = solid.state, solid.forces
+        loads = _wall_pressure(solid, p)
+        got = solid.step(t, loads).displacement
+        want, info = tight.solve(
+            start, t, solid._loads(solid.nodal_forces(loads)), start_loads=solid._loads(start_forces)
+        )
+        assert info.converged
+        ref = want.u[solid.nodes]
+        assert np.linalg.norm(got - ref) <= SOLID_TOLERANCE_SHARE * tolerance * np.linalg.norm(ref)
+        solid.accept()

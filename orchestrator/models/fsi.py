@@ -77,7 +77,7 @@ from orchestrator.models.driver import (
     track_closure,
 )
 from orchestrator.models.foam_fluid import FoamFluid, case_is_current, fluid_config, fluid_hexmesh
-from orchestrator.models.solid_cell import CellSolid, Closure, SolidCell
+from orchestrator.models.solid_cell import CellSolid, Closure
 from orchestrator.outputs.checkpoint import load_checkpoint, save_checkpoint
 from orchestrator.outputs.history import History
 from orchestrator.outputs.layout import FLUID_DIR, HISTORY_FILE, SCENE_FILE, SOLID_SERIES, checkpoint_path
@@ -356,7 +356,7 @@ def openfoam_run(
     """
     out = Path(out)
     meshes = scene_meshes(scene)
-    solid = CellSolid(SolidCell(scene, meshes))
+    solid = CellSolid.create(scene, meshes)
     case_dir = out / FLUID_DIR
     resuming = resume and checkpoint_path(out).exists()
     current = existing_case and case_is_current(case_dir, out)

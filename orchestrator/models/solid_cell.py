@@ -55,6 +55,13 @@ from solid.discretisation import FACE_NODE_COORDINATES
 #: (facet set, displacement component) pairs held at zero.
 ZERO_DISPLACEMENT = (("bottom", 1), ("symmetry_x", 0), ("outer", 0), ("symmetry_z", 2), ("exit", 2))
 
+#: A coupled solid's Newton tolerance (``NewtonOptions.rtol``, on the force residual) as a
+#: share of the coupling tolerance (a relative change of the interface displacement). Measured
+#: on the default scene, coarse, over its first four steps: at rtol 1e-6 every solve's
+#: interface displacement is within 6e-7 (relative) of a solve to 1e-11, 1/160 of what the
+#: default coupling tolerance 1e-4 accepts; at 1e-8 (the dry cell's) within 2.4e-9.
+SOLID_TOLERANCE_SHARE = 1e-2
+
 
 def materials(scene: Scene) -> list:
     """Materials indexed by region id (``MATRIX``, ``TUBE``)."""
@@ -327,6 +334,13 @@ class CellSolid:
             f = self._shares[:, :, None] * np.asarray(loads.face_forces)[:, None, :]
             np.add.at(forces, self._face_nodes, f)
         return forces
+
+    @classmethod
+    def create(cls, scene: Scene, meshes: CellMeshes) -> CellSolid:
+        """The coupled run's solid: its Newton solves to ``SOLID_TOLERANCE_SHARE`` x the
+        coupling tolerance, tighter than the coupling needs and no tighter."""
+        rtol = SOLID_TOLERANCE_SHARE * scene.coupling.tolerance
+        return cls(SolidCell(scene, meshes, NewtonOptions(modified=True, rtol=rtol)))
 
     @staticmethod
     def _loads(forces: np.ndarray) -> Loads:

@@ -137,10 +137,10 @@ def squeeze_film_run(
     """The coupled run of ``scene`` with this fluid and the finite-strain solid cell (or
     ``solid``): :class:`~orchestrator.models.fsi.CoupledRun` without OpenFOAM."""
     from orchestrator.models.fsi import CoupledRun
-    from orchestrator.models.solid_cell import CellSolid, SolidCell
+    from orchestrator.models.solid_cell import CellSolid
 
     meshes = scene_meshes(scene)
-    solid = solid if solid is not None else CellSolid(SolidCell(scene, meshes))
+    solid = solid if solid is not None else CellSolid.create(scene, meshes)
     return CoupledRun(
         scene, out, SqueezeFilmFluid(scene, meshes, fail), solid, accelerator=accelerator, resume=resume
     )
