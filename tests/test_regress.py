@@ -191,6 +191,25 @@ def test_a_baseline_written_with_one_thread_passes_with_two(slice_set, tmp_path,
     assert result.checks and not result.failed
 
 
+def test_a_residual_figure_is_held_to_the_tolerance_of_what_it_balances(slice_set, tmp_path):
+    """The energy balance error is a fraction of the input energy, round-off near zero: a
+    baseline moved by 0.5 x the tolerance (1e-6 here) still passes although that is a large
+    part of the figure itself; moved by 2 x the tolerance, it is a regression."""
+    import shutil
+
+    for shift, passes in ((0.5e-6, True), (2e-6, False)):
+        base = tmp_path / f"baselines-{shift:g}"
+        shutil.copytree(slice_set.baselines, base)
+        stored = json.loads((base / "slice_small" / BASELINE_FILE).read_text())
+        value = stored["summary"]["energy_balance_error"]
+        assert abs(shift) > 1e3 * 1e-6 * abs(value)  # 1e-6 of the figure itself: far outside
+        stored["summary"]["energy_balance_error"] = value + shift
+        (base / "slice_small" / BASELINE_FILE).write_text(json.dumps(stored))
+        moved = dataclasses.replace(slice_set, baselines=base)
+        result = regress(moved, tmp_path / f"run-{shift:g}", progress=False)
+        assert {c.quantity for c in result.failed} == (set() if passes else {"energy_balance_error"})
+
+
 def test_a_half_percent_stiffer_matrix_is_a_regression_naming_what_moved(slice_set, tmp_path, capsys):
     runner = Perturbed(CaseRunner({"slice_small": "run"}), "material")
     result = regress(slice_set, tmp_path, runner=runner, progress=False)

@@ -9,7 +9,8 @@ The set
     spread (``bench/regression_spread.py``).
 What is compared, per case
     ``summary``: the numbers of ``summary.json`` (status and step count exactly; each
-    figure within ``tol x |baseline|``); ``history``: every column of ``history.csv``
+    figure within ``tol x |baseline|``, a residual of :data:`RESIDUAL_FIGURES` within
+    ``tol``); ``history``: every column of ``history.csv``
     but timings and iteration counts (:data:`HISTORY_SKIP`), each within ``tol x`` the
     column's largest baseline magnitude; ``fields``: at the case's field steps, the
     solid's VTU (displacement) and, in a 3D run, the fluid's p and U on the fluid cells
@@ -52,7 +53,7 @@ import sys
 import time
 import tomllib
 import xml.etree.ElementTree as ET
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -96,6 +97,11 @@ SUMMARY_SKIP = ("wall_time_s", "mean_coupling_iterations")
 #: history.csv columns that are cost, not answers.
 HISTORY_SKIP = ("wall_time_s", "newton_iterations", "coupling_iterations", "coupling_residual")
 SUMMARY_EXACT = ("status", "steps")
+#: Summary figures that are a residual already divided by the quantity it balances (the
+#: energy balance error, of the input energy): compared within ``tol`` of 1, not of their
+#: own magnitude, which is round-off near zero (a 2-thread or another CPU's run moves the
+#: energy balance error by 2e-6 to 2e-3 of itself, 1e-13 to 1.2e-7 of the input energy).
+RESIDUAL_FIGURES = ("energy_balance_error",)
 #: The environment variables that set a run's threads (the sweep sets them to 1 if unset).
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 PACKAGES = ("macfsi", "numpy", "scipy", "scikit-fem", "pypardiso", "mkl", "meshio", "fieldcompare")
@@ -482,12 +488,15 @@ def _compare_data(
     tol: float,
     label: Callable[[str], str],
     arrays: Callable[[Any], dict[str, np.ndarray]],
+    unit_scale: Collection[str] = (),
 ) -> list[Check]:
-    """fieldcompare's comparison of two FieldData, one Check per field."""
+    """fieldcompare's comparison of two FieldData, one Check per field (each relative to its
+    largest baseline magnitude, those named in ``unit_scale`` to 1)."""
     from fieldcompare import FieldDataComparator
 
     base_fields, now_fields = arrays(base), arrays(now)
     scales = {k: _peak(v) if np.asarray(v).dtype.kind in "fc" else 0.0 for k, v in base_fields.items()}
+    scales.update((k, 1.0) for k in unit_scale if k in scales)
     reports: dict[str, tuple[bool, str]] = {}
 
     def callback(c: Any) -> None:
@@ -578,7 +587,14 @@ def compare_case(case: RegressionCase, run_dir: Path, baseline: Path) -> list[Ch
     numbers = {k: math.nan if v is None else v for k, v in base_fig.items() if k not in SUMMARY_EXACT}
     now_numbers = {k: v for k, v in now_fig.items() if k not in SUMMARY_EXACT}
     checks += _compare_data(
-        case.name, "summary", _table(now_numbers), _table(numbers), tol.summary, lambda k: k, _fields_of
+        case.name,
+        "summary",
+        _table(now_numbers),
+        _table(numbers),
+        tol.summary,
+        lambda k: k,
+        _fields_of,
+        RESIDUAL_FIGURES,
     )
     base_hist = _read_csv(baseline / HISTORY_FILE)
     now_hist = history_columns(run_dir) if (run_dir / HISTORY_FILE).exists() else {}
