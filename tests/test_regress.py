@@ -168,7 +168,7 @@ def test_an_unknown_case_name_is_a_one_line_error(tmp_path, capsys):
 def slice_set(tmp_path_factory):
     """A one-case slice set and its baseline, written by ``macfsi regress --update``."""
     tmp = tmp_path_factory.mktemp("slice-set")
-    rset = write_set(tmp, {"slice_small": (SLICE_CASE, "")})
+    rset = write_set(tmp, {"slice_small": (SLICE_CASE, 'description = "slice model, draft, 12 steps"')})
     out = tmp / "update"
     assert main(["regress", "--suite", str(rset.path), "--update", "--out", str(out), "--quiet"]) == 0
     return rset
@@ -178,10 +178,12 @@ def test_an_unchanged_rerun_passes_and_writes_its_reports(slice_set, tmp_path, c
     out = tmp_path / "check"
     assert main(["regress", "--suite", str(slice_set.path), "--out", str(out), "--quiet"]) == 0
     printed = capsys.readouterr().out
-    assert "no regression" in printed and "| slice_small |" in printed
+    assert "no regression" in printed and "| slice_small | slice model, draft, 12 steps |" in printed
     suite = ET.parse(out / REPORT_XML).getroot()
     assert suite.get("failures") == "0" and int(suite.get("tests")) > 20
-    assert "| slice_small | efficiency |" in (out / REPORT_MD).read_text()
+    report = (out / REPORT_MD).read_text()
+    assert "| slice_small | efficiency |" in report
+    assert "| slice_small | slice model, draft, 12 steps |" in report  # the case table says what it is
 
 
 def test_a_baseline_written_with_one_thread_passes_with_two(slice_set, tmp_path, monkeypatch):

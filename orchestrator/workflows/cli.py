@@ -387,7 +387,7 @@ def cmd_regress(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
         return 1 if missing else 0
-    print(case_table_text(result.checks), end="")
+    print(case_table_text(result.checks, rset), end="")
     if result.failed:
         print(table_text(result.failed), end="")
     n_cases = len({c.case for c in result.failed})

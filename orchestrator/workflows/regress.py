@@ -783,10 +783,15 @@ def table_text(checks: Sequence[Check], failures_only: bool = False) -> str:
     return "\n".join(rows) + "\n"
 
 
-def case_table_text(checks: Sequence[Check]) -> str:
-    """One row per case: quantities compared, regressions, the closest call (difference /
-    tolerance of the quantity nearest its tolerance)."""
-    rows = ["| case | quantities | regressions | closest call | verdict |", "|---|---|---|---|---|"]
+def case_table_text(checks: Sequence[Check], rset: RegressionSet | None = None) -> str:
+    """One row per case: what it is (its ``description`` in ``rset``), quantities compared,
+    regressions, the closest call (difference / tolerance of the quantity nearest its
+    tolerance)."""
+    about = {c.name: c.description for c in rset.cases} if rset is not None else {}
+    rows = [
+        "| case | description | quantities | regressions | closest call | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
     for name in dict.fromkeys(c.case for c in checks):
         mine = [c for c in checks if c.case == name]
         bad = [c for c in mine if not c.passed]
@@ -801,7 +806,8 @@ def case_table_text(checks: Sequence[Check]) -> str:
         else:
             closest = f"{close[1]}: {close[0]:.2g} of its tolerance"
         rows.append(
-            f"| {name} | {len(mine)} | {len(bad)} | {closest} | {'ok' if not bad else 'REGRESSION'} |"
+            f"| {name} | {about.get(name, '')} | {len(mine)} | {len(bad)} | {closest} | "
+            f"{'ok' if not bad else 'REGRESSION'} |"
         )
     return "\n".join(rows) + "\n"
 
@@ -818,7 +824,7 @@ def write_reports(result: RegressResult, rset: RegressionSet) -> tuple[Path, Pat
         "",
         "Differences are relative to the baseline's magnitude (a field's or column's largest).",
         "",
-        case_table_text(result.checks),
+        case_table_text(result.checks, rset),
         "",
         table_text(result.checks),
     ]
