@@ -8,6 +8,7 @@ material constant or of the fluid's traction on the solid fails, naming the quan
 
 import dataclasses
 import json
+import shutil
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -197,8 +198,6 @@ def test_a_residual_figure_is_held_to_the_tolerance_of_what_it_balances(slice_se
     """The energy balance error is a fraction of the input energy, round-off near zero: a
     baseline moved by 0.5 x the tolerance (1e-6 here) still passes although that is a large
     part of the figure itself; moved by 2 x the tolerance, it is a regression."""
-    import shutil
-
     for shift, passes in ((0.5e-6, True), (2e-6, False)):
         base = tmp_path / f"baselines-{shift:g}"
         shutil.copytree(slice_set.baselines, base)
