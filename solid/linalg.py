@@ -33,11 +33,31 @@ except Exception:  # noqa: BLE001 - any failure to import means: fall back
     _HAVE_PARDISO = False
 
 
+def _pardiso_iparm(mtype: int) -> dict[int, int]:
+    """PARDISO's ``iparm`` (1-based) for ``mtype``: MKL's defaults (as a default-mode call
+    reports them) but iterative refinement only after perturbed pivots (``iparm(8) = 0``).
+    The default, two refinement steps in every solve, tripled a re-solve's cost on the coarse
+    hex2 cell (0.083-0.092 s against 0.026-0.032 s, 37k dofs) for a residual at round-off
+    either way (8.8e-14 and 8.3e-14 relative)."""
+    unsymmetric = mtype == 11
+    return {
+        1: 1,  # the values below, not the defaults
+        2: 3,  # nested dissection ordering, parallel METIS
+        8: 0,  # refinement steps: only when pivots were perturbed
+        10: 13 if unsymmetric else 8,  # pivot perturbation 1e-13 / 1e-8
+        11: int(unsymmetric),  # scaling
+        13: int(unsymmetric),  # weighted matching
+        21: int(mtype == -2),  # Bunch-Kaufman 1x1 and 2x2 pivots
+    }
+
+
 def _new_pardiso(mtype: int):
     """A PyPardisoSolver; the mkl_rt path found by the first one is reused (pypardiso globs sys.prefix
     for it on every construction otherwise, ~2 s)."""
     ps = _pypardiso.PyPardisoSolver(mtype=mtype)
     os.environ.setdefault("PYPARDISO_MKL_RT", ps.libmkl._name)
+    for i, value in _pardiso_iparm(mtype).items():
+        ps.set_iparm(i, value)
     return ps
 
 
@@ -258,6 +278,13 @@ class LinearSolver:
             x = self._lu.solve(b)
         self.t_solve += time.perf_counter() - t0
         return x
+
+    @property
+    def refinement_steps(self) -> int:
+        """Iterative refinement steps of the last PARDISO solve (0 with SuperLU)."""
+        if self.backend != "pardiso" or self.mtype not in self._ps:
+            return 0
+        return int(self._ps[self.mtype].get_iparm(7))
 
     def release(self) -> None:
         """Free the factorization memory."""

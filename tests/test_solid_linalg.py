@@ -32,6 +32,19 @@ def test_a_positive_definite_matrix_is_factored_by_cholesky_to_round_off():
     assert np.linalg.norm(_full(A) @ lin.solve(b) - b) <= 1e-10 * np.linalg.norm(b)
 
 
+def test_a_solve_is_one_substitution_without_iterative_refinement():
+    """MKL's default refines every solve twice (three substitutions); the solver refines only
+    after perturbed pivots. Unrefined, the residual stays within round-off of a backward
+    stable solve: condition number 1.6e4 x machine epsilon = 3.6e-12 (measured 1.1e-12)."""
+    A = _laplacian(200, 0.0)
+    b = np.linspace(1.0, 2.0, 200)
+    lin = LinearSolver(symmetric=True, backend="pardiso")
+    lin.factorize(A)
+    x = lin.solve(b)
+    assert lin.refinement_steps == 0
+    assert np.linalg.norm(_full(A) @ x - b) <= 3.6e-12 * np.linalg.norm(b)
+
+
 def test_an_indefinite_matrix_gets_the_indefinite_factorization_and_the_next_definite_one_cholesky():
     """Shifted past its third eigenvalue, the matrix has three negative ones: Cholesky fails,
     the solver factors it as symmetric indefinite and solves it to round-off (relative
