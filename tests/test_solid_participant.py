@@ -64,6 +64,40 @@ def test_each_coupling_iteration_reaches_the_equilibrium_of_a_solve_from_the_ste
         assert np.abs(got - want).max() <= 1e-7 * np.abs(want).max()
 
 
+def test_a_steps_first_guess_is_the_quadratic_extrapolation_of_the_accepted_states(solid):
+    """From the third step on, the first coupling iteration starts from the accepted state
+    extrapolated quadratically in time (its backward-difference velocity and acceleration),
+    scaled so the top is at its prescribed value. A field made of two modes quadratic in
+    time, one moving the top with the prescribed motion and one inside that leaves the top
+    alone, is then predicted to round-off (measured 5e-16 of the field; bound 1e-14), where
+    a linear guess misses the inner mode's curvature (its error ~ dt^2 b'': 3.4e-3)."""
+    cell, dt = solid.cell, solid.cell.scene.time_step
+    n_dofs = cell.model.ndof
+    top_mode = np.zeros(n_dofs)
+    top_mode[1::3] = cell.model.points[:, 1] / cell.model.points[:, 1].max()
+    inner_mode = np.sin(np.arange(n_dofs)) * 1e-7
+    inner_mode[cell.top_dofs] = 0.0
+    assert np.allclose(top_mode[cell.top_dofs], 1.0)
+    t = 5 * dt + dt * np.arange(-2, 2)  # t_n-2 ... t_n+1
+    # top amplitude: the quadratic through the prescribed top at t_n-1, t_n, t_n+1
+    a = np.polyfit(t[1:], [cell.scene.top_displacement(x) for x in t[1:]], 2)
+    b = np.array([3e4, -2e2, 1.0])  # the inner mode's amplitude, quadratic in t
+    u = [np.polyval(a, x) * top_mode + np.polyval(b, x) * inner_mode for x in t]
+    v = [(u[k] - u[k - 1]) / dt for k in (1, 2)]
+    state = solid.state.replace(
+        u=u[2].reshape(-1, 3), v=v[1].reshape(-1, 3), a=((v[1] - v[0]) / dt).reshape(-1, 3), t=t[2]
+    )
+    fresh = CellSolid(cell)
+    fresh.state = state
+    guess = fresh._extrapolated(t[3])
+    assert guess is not None
+    guess = guess.ravel()
+    assert np.abs(guess - u[3]).max() <= 1e-14 * np.abs(u[3]).max()
+    fresh.state = state.replace(a=np.zeros_like(state.a))  # the linear guess
+    miss = np.abs(fresh._extrapolated(t[3]).ravel() - u[3]).max() / np.abs(u[3]).max()
+    assert miss > 1e-3
+
+
 def test_no_extrapolated_start_from_rest_or_when_the_top_turns(solid):
     """From rest there is no velocity to extrapolate along; when the top's motion reverses
     within the step (its velocity and the next move of opposite signs), none either."""

@@ -349,9 +349,9 @@ class CellSolid:
     def step(self, t_next: float, loads: FluidLoads) -> SolidStep:
         forces = self.nodal_forces(loads)
         # Newton starts from the step's previous coupling iterate (its top already at t_next,
-        # its loads close) or, in a step's first iteration, from the state extrapolated
-        # along its velocity: either is much closer than the step's start, and the path to
-        # the prescribed top costs a second tangent.
+        # its loads close) or, in a step's first iteration, from the state extrapolated in
+        # time: either is much closer than the step's start, and the path to the prescribed
+        # top costs a second tangent.
         trial = self._trial[0] if self._trial is not None else None
         if trial is not None and trial.t == t_next:
             guess = trial.u
@@ -364,20 +364,28 @@ class CellSolid:
         return SolidStep(np.asarray(state.u[self.nodes]), info.total_iterations)
 
     def _extrapolated(self, t_next: float) -> np.ndarray | None:
-        """The accepted state moved along its velocity until the top reaches its value at
-        ``t_next`` (m), or None without a usable top velocity. From the state alone, so a
-        resumed run makes the same guess."""
+        """The accepted state extrapolated in time (m), scaled so that the top reaches its
+        value at ``t_next``, or None without a usable top velocity. From the third step on
+        quadratic, ``u + dt v + c dt^2 a``: c = 1 for a quasi-static state, whose v and a are
+        backward differences (the parabola through the last three states), 1/2 for a
+        dynamic one (Taylor); linear before. From the state alone, so a resumed run makes
+        the same guess."""
         s, cell = self.state, self.cell
         if s.t <= 0:
             return None
-        v_top = float(s.v.ravel()[cell.top_dofs[0]])
-        if abs(v_top) * (t_next - s.t) < 1e-3 * abs(cell.scene.amplitude):
+        dt = t_next - s.t
+        path = dt * s.v
+        if s.t >= 2 * dt * (1 - 1e-9):  # the acceleration needs two earlier steps
+            c = 0.5 if isinstance(cell.solver, DynamicSolver) else 1.0
+            path = path + c * dt * dt * s.a
+        top = float(path.ravel()[cell.top_dofs[0]])
+        if abs(top) < 1e-3 * abs(cell.scene.amplitude):
             return None
         d_next = cell.scene.top_displacement(t_next) - cell.scene.top_displacement(s.t)
-        lead = d_next / v_top  # s: how long along the velocity the top takes to get there
-        if not 0 < lead <= 3 * (t_next - s.t):
+        scale = d_next / top  # how far along the path the top takes to get there
+        if not 0 < scale <= 3:
             return None
-        return s.u + lead * s.v
+        return s.u + scale * path
 
     def interface_work(self) -> float:
         if self._trial is None:
