@@ -24,6 +24,7 @@ from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.outputs.summary import cycle_figures
 from orchestrator.problem.mesh import LEVELS, build_meshes
 from orchestrator.problem.scene import load_scene
+from orchestrator.problem.time_schemes import history_rates
 
 #: The runs below need pimpleFoam; the safeguards are pure Python (no marker).
 openfoam = pytest.mark.openfoam
@@ -300,13 +301,14 @@ SLOW_BALANCES = dict(work=0.03, flow=0.01)
 def _finished_with_balances(out, s, work=WORK_BALANCE, flow=FLOW_BALANCE):
     """Status finished, every step written; boundary work on the solid = stored energy +
     work on the fluid (trapezoidal sums, quasi-static solid) within ``work`` of it; exit
-    flow = cavity volume loss rate within ``flow`` of the peak flow."""
+    flow = cavity volume loss rate (in the time scheme's own differences) within ``flow`` of
+    the peak flow."""
     assert summary(out)["status"] == "finished"
     h = read(out)
     assert len(h["step"]) == s.n_steps + 1
     w_top = s.model_volume * np.sum(0.5 * (h["stress_avg"][1:] + h["stress_avg"][:-1]) * np.diff(h["strain"]))
     assert h["strain_energy"][-1] + h["fluid_work"][-1] == pytest.approx(w_top, rel=work)
-    loss = -np.diff(h["cavity_volume"]) / np.diff(h["t"])
+    loss = -history_rates(s.numerics.time_scheme, h["cavity_volume"], s.time_step)
     q = h["exit_flow_rate"][1:]
     assert np.max(np.abs(q - loss)) < flow * np.max(np.abs(q))
     return h

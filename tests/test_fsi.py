@@ -59,11 +59,12 @@ def reference_run(tmp_path_factory):
 
 
 def test_mass_balance_exit_flow_equals_cavity_volume_loss(reference_run):
-    """Incompressible fluid: exit flow rate at t_n+1 = -(V_n+1 - V_n)/dt (implicit Euler)
-    within MASS_BALANCE of the peak flow rate, every step."""
+    """Incompressible fluid: exit flow rate at t_n+1 = minus the cavity's volume rate in the
+    time scheme's differences (BDF2, the default) within MASS_BALANCE of the peak flow rate,
+    every step."""
     h = read(reference_run)
-    dt = np.diff(h["t"])
-    loss = -np.diff(h["cavity_volume"]) / dt
+    s = scene()
+    loss = -history_rates(s.numerics.time_scheme, h["cavity_volume"], s.time_step)
     q = h["exit_flow_rate"][1:]
     assert np.all(q > 0)
     assert np.max(np.abs(q - loss)) < MASS_BALANCE * q.max()
@@ -95,7 +96,7 @@ def test_the_default_quadratic_solid_keeps_the_balances_with_openfoam(tmp_path):
     assert s.numerics.tube_element == "hex2"
     openfoam_run(s, tmp_path).run(progress=False)
     h = read(tmp_path)
-    loss = -np.diff(h["cavity_volume"]) / np.diff(h["t"])
+    loss = -history_rates(s.numerics.time_scheme, h["cavity_volume"], s.time_step)
     q = h["exit_flow_rate"][1:]
     assert np.max(np.abs(q - loss)) < 5e-3 * q.max()
     g = s.geometry
@@ -123,11 +124,13 @@ def test_the_coupling_tolerance_bounds_the_error_against_a_tightly_converged_run
     the same run converged to 1e-7 (its error then ~1e-3 of the default's) within the
     coupling tolerance 1e-4 of each peak: stress, centre pressure, cavity volume, fluid
     work (measured: 3.6e-6, 1.3e-5, 6.5e-8, 3.8e-6). IQN-ILS needs at most 10 iterations
-    per step (measured 5-6; 6-8 at 1e-7)."""
-    openfoam_run(scene("coupling.tolerance=1e-7", "coupling.max_iterations=100"), tmp_path).run(
-        progress=False
-    )
-    _agree(reference_run, tmp_path, 1e-4)
+    per step (measured 5-6; 6-8 at 1e-7). Backward Euler: with BDF2 the residual stalls at
+    0.7-3.6e-6 (measured in step 3 over 100 iterations), so 1e-7 cannot be a reference."""
+    euler = "numerics.time_scheme=euler"
+    openfoam_run(scene(euler), tmp_path / "default").run(progress=False)
+    tight = scene(euler, "coupling.tolerance=1e-7", "coupling.max_iterations=100")
+    openfoam_run(tight, tmp_path / "tight").run(progress=False)
+    _agree(tmp_path / "default", tmp_path / "tight", 1e-4)
     its = read(reference_run)["coupling_iterations"][1:]
     assert np.all((its >= 1) & (its <= 10)), its
 

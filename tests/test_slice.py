@@ -31,6 +31,7 @@ from orchestrator.outputs.history import read_history
 from orchestrator.outputs.layout import HISTORY_FILE
 from orchestrator.problem.mesh import build_section_meshes
 from orchestrator.problem.scene import SceneError, load_scene
+from orchestrator.problem.time_schemes import history_rates
 
 #: The slice model's mechanics with trilinear sections (4x cheaper); the default 27-node
 #: sections run in test_errors.py (the dry ramp) and test_fidelity.py.
@@ -199,7 +200,7 @@ def test_slice_run_balances_mass_and_energy(draft_run):
     the fluid within 1e-4 of the work put in (measured 1.7e-5)."""
     s, out, result = draft_run
     h = read_history(out / HISTORY_FILE)
-    loss = -np.diff(h["cavity_volume"]) / np.diff(h["t"])
+    loss = -history_rates(s.numerics.time_scheme, h["cavity_volume"], s.time_step)
     q = h["exit_flow_rate"][1:]
     assert np.max(np.abs(q - loss)) < 1e-12 * np.abs(q).max()
     assert abs(result.summary["energy_balance_error"]) < 1e-4
@@ -306,7 +307,10 @@ def test_slice_extremes_end_in_a_balanced_result(overrides, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "overrides", [["fluid.mu=50"], ["loading.amplitude_ratio=-0.02"]], ids=["omega_mu_1000pi", "A_H_0.02"]
+    "overrides",
+    # with BDF2 the draft exit reaches 95 % at A/H = -0.02 no more: found with backward Euler
+    [["fluid.mu=50"], ["loading.amplitude_ratio=-0.02", "numerics.time_scheme=euler"]],
+    ids=["omega_mu_1000pi", "A_H_0.02"],
 )
 def test_exit_closes_at_large_omega_mu_or_amplitude(overrides, tmp_path):
     """omega*mu = 1000 pi Pa, or |A/H| = 0.02: the pressurised centre stretches, the sections
@@ -346,8 +350,11 @@ def test_a_flow_step_that_overshoots_near_closure_is_split_and_ends_closed(tmp_p
     conductance collapses within one step and the lubrication Newton of the full step
     does not converge (measured: last correction 2.9e9 Pa). The step is split into
     substeps, and the run ends as closed, at the exit, within step 10, with every
-    finished state kept (it used to end as 'failed' with the Newton message)."""
-    s = scene("loading.amplitude_ratio=-0.015", "fluid.mu=22.5", "numerics.cycles=0.5")
+    finished state kept (it used to end as 'failed' with the Newton message). Backward
+    Euler: the case was found with it."""
+    s = scene(
+        "loading.amplitude_ratio=-0.015", "fluid.mu=22.5", "numerics.cycles=0.5", "numerics.time_scheme=euler"
+    )
     with caplog.at_level(logging.INFO, logger="orchestrator.models.slice"):
         with pytest.raises(
             RunFailed, match=r"95 % closure at z = 10 mm, omega t = 1\.6\d+ rad \(in step 10\)"

@@ -74,3 +74,35 @@ def test_the_slice_models_sigma_converges_at_second_order_with_bdf2(tmp_path):
     limit = sigma["bdf2"][-1] + (sigma["bdf2"][-1] - sigma["bdf2"][-2]) / (2 ** bdf2[-1] - 1)
     assert abs(sigma["bdf2"][1] / limit - 1) < 3e-3
     assert abs(sigma["euler"][1] / limit - 1) > 2e-2
+
+
+@pytest.mark.slow
+@pytest.mark.openfoam
+def test_the_3d_models_sigma_approaches_second_order_with_bdf2(tmp_path):
+    """3D coupled run (default elements), draft, one cycle at 18 / 36 / 72 / 144 steps per
+    cycle: BDF2's Sigma 0.61074 / 0.60944 / 0.60874 / 0.60852, observed orders 0.90 then
+    1.72 (pre-asymptotic at 18 steps, as the slice model), 36 steps 0.17 % above the
+    extrapolated limit 0.60843; backward Euler's 0.5904 at 36 steps is 2.9 % below it
+    (its orders 1.26, 1.22). Asserted: the finest order within 0.25 of 1.72 and 36 steps
+    within 0.3 % of the limit (the fluid/time issue's target). About 10 min."""
+    from orchestrator.models.fsi import run_coupled
+
+    sigma = []
+    for n in (18, 36, 72, 144):
+        s = load_scene(
+            "cases/default.toml",
+            [
+                "numerics.mesh=draft",
+                "numerics.cycles=1",
+                "numerics.vtu_interval=0",
+                f"numerics.steps_per_cycle={n}",
+            ],
+        )
+        assert s.numerics.time_scheme == "bdf2"
+        result = run_coupled(s, tmp_path / str(n), progress=False, plot=False)
+        sigma.append(result.summary["efficiency"])
+    d = np.diff(sigma)
+    order = np.log2(d[-2] / d[-1])
+    assert order == pytest.approx(1.72, abs=0.25)
+    limit = sigma[-1] + (sigma[-1] - sigma[-2]) / (2**order - 1)
+    assert abs(sigma[1] / limit - 1) < 3e-3

@@ -84,10 +84,10 @@ class NumericsConfig:
     fidelity: str = choice("3d", FIDELITIES, doc="3d coupled run, slice model, or automatic")
     solid_dynamics: str = choice("quasi-static", SOLID_DYNAMICS, doc="solid time integration")
     time_scheme: str = choice(
-        "euler",
+        "bdf2",
         TIME_SCHEMES,
-        doc="fluid time scheme: euler (first order) or bdf2 (second order; OpenFOAM backward, "
-        "the slice model's lubrication flow)",
+        doc="fluid time scheme: bdf2 (second order; OpenFOAM backward, the slice model's "
+        "lubrication flow in BDF2) or euler (first order)",
     )
     vtu_interval: int = integer(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
     tube_element: str = choice(
