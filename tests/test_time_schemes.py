@@ -84,7 +84,7 @@ def test_the_3d_models_sigma_approaches_second_order_with_bdf2(tmp_path):
     1.72 (pre-asymptotic at 18 steps, as the slice model), 36 steps 0.17 % above the
     extrapolated limit 0.60843; backward Euler's 0.5904 at 36 steps is 2.9 % below it
     (its orders 1.26, 1.22). Asserted: the finest order within 0.25 of 1.72 and 36 steps
-    within 0.3 % of the limit (the fluid/time issue's target). About 10 min."""
+    within 0.3 % of the limit (the fluid/time issue's target). 6 min 41 s on 2 cores."""
     from orchestrator.models.fsi import run_coupled
 
     sigma = []
