@@ -91,7 +91,8 @@ def test_the_default_quadratic_solid_keeps_the_balances_with_openfoam(tmp_path):
     the solid's nodes, so top work = strain energy + fluid work within 5e-5 (measured
     2.2e-5). The fluid follows the wall's vertices and mid-nodes along z, the solid's cavity
     is bounded by its faces curved in the section: exit flow and the solid cavity's volume
-    rate agree within 5e-3 of the peak flow every step (the issue's bound; measured 3.4e-3)."""
+    rate agree within 5e-3 of the peak flow every step (the issue's bound; measured 3.5e-3
+    with BDF2, 3.3e-3 with backward Euler)."""
     s = load_scene("cases/default.toml", SETTINGS[2:])
     assert s.numerics.tube_element == "hex2"
     openfoam_run(s, tmp_path).run(progress=False)
