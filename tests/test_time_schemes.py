@@ -7,6 +7,7 @@ import pytest
 
 from orchestrator.models.slice import run_slice
 from orchestrator.outputs.layout import SLICE_TABLE_FILE
+from orchestrator.problem.richardson import extrapolate, observed_order
 from orchestrator.problem.scene import SceneError, load_scene
 from orchestrator.problem.time_schemes import history_rates, rate_terms
 
@@ -37,6 +38,11 @@ def test_an_unknown_scheme_is_refused_by_name():
         load_scene("cases/default.toml", ["numerics.time_scheme=rk4"])
 
 
+def _finest_order(values):
+    """Observed order of the three finest of solutions at dt halving each time (coarsest first)."""
+    return observed_order(values[-1], values[-2], values[-3], 2.0, 2.0)
+
+
 @pytest.mark.slow
 def test_the_slice_models_sigma_converges_at_second_order_with_bdf2(tmp_path):
     """Slice model, draft, 1.5 cycles at 18 / 36 / 72 / 144 steps per cycle (one section
@@ -64,14 +70,10 @@ def test_the_slice_models_sigma_converges_at_second_order_with_bdf2(tmp_path):
             sigma[scheme].append(run_slice(s, out, progress=False).summary["efficiency"])
             table = table or out / SLICE_TABLE_FILE
 
-    def orders(v):
-        d = np.diff(v)
-        return np.log2(d[:-1] / d[1:])
-
-    bdf2, euler = orders(sigma["bdf2"]), orders(sigma["euler"])
-    assert bdf2[-1] == pytest.approx(1.66, abs=0.15)
-    assert bdf2[-1] - euler[-1] > 0.3
-    limit = sigma["bdf2"][-1] + (sigma["bdf2"][-1] - sigma["bdf2"][-2]) / (2 ** bdf2[-1] - 1)
+    bdf2, euler = _finest_order(sigma["bdf2"]), _finest_order(sigma["euler"])
+    assert bdf2 == pytest.approx(1.66, abs=0.15)
+    assert bdf2 - euler > 0.3
+    limit = extrapolate(sigma["bdf2"][-1], sigma["bdf2"][-2], 2.0, bdf2)
     assert abs(sigma["bdf2"][1] / limit - 1) < 3e-3
     assert abs(sigma["euler"][1] / limit - 1) > 2e-2
 
@@ -101,8 +103,7 @@ def test_the_3d_models_sigma_approaches_second_order_with_bdf2(tmp_path):
         assert s.numerics.time_scheme == "bdf2"
         result = run_coupled(s, tmp_path / str(n), progress=False, plot=False)
         sigma.append(result.summary["efficiency"])
-    d = np.diff(sigma)
-    order = np.log2(d[-2] / d[-1])
+    order = _finest_order(sigma)
     assert order == pytest.approx(1.72, abs=0.25)
-    limit = sigma[-1] + (sigma[-1] - sigma[-2]) / (2**order - 1)
+    limit = extrapolate(sigma[-1], sigma[-2], 2.0, order)
     assert abs(sigma[1] / limit - 1) < 3e-3
