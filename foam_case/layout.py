@@ -30,6 +30,9 @@ VELOCITY = "U"
 FLUX = "phi"
 SHEAR = "wallShearStress"
 POINT_DISPLACEMENT = "pointDisplacement"
+#: Fields a quasi-steady run starts from (the iterate), and where the accepted ones wait.
+START_FIELDS = ("U", "Uf", "p")
+ACCEPTED_DIR = Path("accepted")
 
 SOLVER = "pimpleFoam"
 #: Environment OpenFOAM v1912 (Debian) needs; sourcing etc/bashrc is broken.

@@ -258,6 +258,7 @@ class FoamRunner:
             raise ValueError(f"resume: step_index must be an integer >= 0, got {step_index}")
         self.time, self.time_name = float(time_name), time_name
         self.step_index, self.iteration, self._pending = int(step_index), 0, None
+        self._restore_accepted(time_name)  # a quasi-steady step was interrupted
         interval = self.case.config.paraview_interval
         if interval and self.step_index % interval == 0:
             self._kept.add(time_name)
@@ -292,7 +293,9 @@ class FoamRunner:
             raise ValueError(
                 f"step: t_n = {t_n} s is not the accepted time {self.time} s (call accept() first?)"
             )
-        self._pending = None
+        warm, self._pending = self._pending, None
+        if not self.case.config.inertia:
+            self._start_from(None if warm is None else warm[0])
         self._clear_after(self.time)
         if self.case.config.moving:
             self._write_wall_displacement(self._check_displacement(wall_displacement), t_n + dt)
@@ -316,6 +319,8 @@ class FoamRunner:
         if self._pending is None:
             raise RuntimeError("accept: no successful step to accept")
         old = self.time_name
+        if not self.case.config.inertia:
+            self._restore_accepted(old)
         self.time_name, self.time = self._pending
         self._pending = None
         self.step_index += 1
@@ -339,6 +344,39 @@ class FoamRunner:
         log.debug("accepted t = %s", self.time_name)
 
     # ------------------------------------------------------------------ internals
+
+    def _start_from(self, warm: str | None) -> None:
+        """Without inertia: t_n's run starts from the last iterate ``warm`` (a time directory).
+
+        The accepted fields wait in ``ACCEPTED_DIR`` (the first iterate starts from them, a
+        resumed step too, and :meth:`accept` puts them back). The iterate is also the old
+        time (where t_n has one: the initial time has none, and giving it one would turn
+        its first step's mesh fluxes into BDF2's), so the ddt term is a pseudo-time term
+        that vanishes as the Picard iterates converge.
+        """
+        here = self.case_dir / self.time_name
+        stash = self.case_dir / layout.ACCEPTED_DIR / self.time_name
+        if not stash.is_dir():
+            part = stash.with_name(stash.name + ".part")
+            shutil.rmtree(part, ignore_errors=True)
+            part.mkdir(parents=True)
+            for name in _start_files():
+                if (here / name).is_file():
+                    shutil.copyfile(here / name, part / name)
+            part.rename(stash)  # a complete copy or none
+        if warm is None:
+            _put_back(stash, here)
+            return
+        for name in layout.START_FIELDS:
+            for target in (name, f"{name}_0"):
+                if (stash / target).is_file():
+                    shutil.copyfile(self.case_dir / warm / name, here / target)
+
+    def _restore_accepted(self, name: str) -> None:
+        stash = self.case_dir / layout.ACCEPTED_DIR / name
+        if stash.is_dir():
+            _put_back(stash, self.case_dir / name)
+            shutil.rmtree(stash)
 
     def _check_displacement(self, d: np.ndarray | None) -> np.ndarray:
         n = len(self.wall_point_ids)
@@ -530,6 +568,19 @@ class FoamRunner:
             )
         values = data[:, 3:]
         return values[:, 0] if values.shape[1] == 1 else values
+
+
+def _start_files() -> list[str]:
+    return [n for f in layout.START_FIELDS for n in (f, f"{f}_0")]
+
+
+def _put_back(stash: Path, here: Path) -> None:
+    """Make ``here``'s start fields exactly those in ``stash`` (absent ones removed)."""
+    for name in _start_files():
+        if (stash / name).is_file():
+            shutil.copyfile(stash / name, here / name)
+        else:
+            (here / name).unlink(missing_ok=True)
 
 
 def _log_stem(step: int) -> str:

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from orchestrator.problem.pi_groups import pi_groups
+from orchestrator.problem.pi_groups import fluid_inertia, pi_groups
 from orchestrator.problem.scene import load_scene
 
 
@@ -42,3 +42,19 @@ def test_groups_that_do_not_depend_on_the_load():
 def test_inertial_regime_is_reported():
     g = groups(200, 0.2)
     assert not g.fluid_stokes and "does not hold" in g.regime()
+
+
+def test_the_fluid_is_quasi_steady_where_the_womersley_number_is_small():
+    """Wo = a sqrt(omega rho / mu) of the half gap a = 50 um: 0.0058 at the default point,
+    0.12 at omega = 200 pi, omega*mu = 20 pi Pa (hand-computed)."""
+    default = load_scene("cases/default.toml")
+    assert pi_groups(default).womersley == pytest.approx(
+        5e-5 * math.sqrt(20 * math.pi * 970 / 4.5), rel=1e-12
+    )
+    assert pi_groups(default).womersley == pytest.approx(0.0058, rel=0.01)
+    assert fluid_inertia(default) == "quasi-steady"
+    fast = load_scene("cases/default.toml", [f"loading.omega={200 * math.pi}", "fluid.mu=0.1"])
+    assert pi_groups(fast).womersley == pytest.approx(0.123, rel=0.01)
+    assert fluid_inertia(fast) == "transient"
+    forced = load_scene("cases/default.toml", ["numerics.fluid_inertia=transient"])
+    assert fluid_inertia(forced) == "transient"

@@ -24,6 +24,7 @@ from orchestrator.coupling.mesh_motion import HarmonicExtension
 from orchestrator.coupling.participants import FluidFailed, FluidLoads
 from orchestrator.outputs.layout import SCENE_FILE
 from orchestrator.problem.mesh import CellMeshes
+from orchestrator.problem.pi_groups import fluid_inertia
 from orchestrator.problem.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -43,7 +44,9 @@ def fluid_config(scene: Scene) -> CaseConfig:
     The outer loops stop on the pressure residual (the wall motion drives this flow), at
     a tolerance that puts a step's centre pressure within 3e-5 (the coarse cavity) to
     2.3e-4 (a 9.6k-cell box) of the fully converged step's (see :class:`foam_case.CaseConfig`;
-    bench/fluid.py, study ``accuracy``).
+    bench/fluid.py, study ``accuracy``). With a quasi-steady fluid
+    (:func:`~orchestrator.problem.pi_groups.fluid_inertia`) each Picard iterate's outer
+    loops continue from the last iterate's fields.
     """
     return CaseConfig(
         fluid=FluidProperties(rho=scene.fluid.rho, mu=scene.fluid.mu),
@@ -51,6 +54,7 @@ def fluid_config(scene: Scene) -> CaseConfig:
         ddt_scheme="backward" if scene.numerics.time_scheme == "bdf2" else "Euler",
         paraview_interval=scene.numerics.vtu_interval,
         mesh_motion="harmonic",
+        inertia=fluid_inertia(scene) == "transient",
         **SQUEEZE_FLOW_LOOPS,
     )
 

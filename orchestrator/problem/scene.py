@@ -33,6 +33,7 @@ from .time_schemes import TIME_SCHEMES
 MESH_LEVELS = ("draft", "coarse", "medium", "fine")
 FIDELITIES = ("3d", "slice", "auto")
 SOLID_DYNAMICS = ("quasi-static", "dynamic")
+FLUID_INERTIA = ("auto", "transient", "quasi-steady")
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,12 @@ class NumericsConfig:
         TIME_SCHEMES,
         doc="fluid time scheme: bdf2 (second order; OpenFOAM backward, the slice model's "
         "lubrication flow in BDF2) or euler (first order)",
+    )
+    fluid_inertia: str = choice(
+        "auto",
+        FLUID_INERTIA,
+        doc="the fluid's unsteady inertia: transient (in OpenFOAM's ddt), quasi-steady (dropped; "
+        "each Picard iterate starts from the last) or auto (quasi-steady at Womersley <= 0.02)",
     )
     vtu_interval: int = integer(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
     tube_element: str = choice(
