@@ -364,8 +364,9 @@ class FoamRunner:
                 if (here / name).is_file():
                     shutil.copyfile(here / name, part / name)
             part.rename(stash)  # a complete copy or none
-        if warm is None:
+        elif warm is None:  # the last run failed: t_n holds an older iterate's fields
             _put_back(stash, here)
+        if warm is None:
             return
         for name in layout.START_FIELDS:
             for target in (name, f"{name}_0"):
