@@ -12,7 +12,8 @@ z = 0 than at the exit), the mesh moved by the orchestrator's harmonic extension
 steps, step 4 is run with each setting and compared with step 4 converged by
 ``REFERENCE_LOOPS`` outer loops: exit flow and centre pressure. ``step s`` is the run's
 wall time less its start-up (a run of 0 steps); settings are interleaved, best of
-``--repeat``.
+``--repeat``. The quasi-steady row (``CaseConfig.inertia = False``) times a rerun of step 4
+that goes on from a first run with the wall ``PRIMING`` short of its place.
 
 Method: for a case (mesh, format, solver), after one step through the runner, pimpleFoam
 restarts from that step's output (as a Picard rerun does) and runs 0 steps (start-up
@@ -60,7 +61,13 @@ ACCURACY_SETTINGS: dict[str, dict] = {
     "before: 50 loops, PCG-DIC": {},
     "p residual 1e-5, PCG-DIC": dict(SQUEEZE_FLOW_LOOPS),
     "p residual 1e-5, GAMG-faceAreaPair": dict(SQUEEZE_FLOW_LOOPS, pressure_solver="GAMG-faceAreaPair-DIC"),
+    # a quasi-steady fluid's later Picard iteration: the timed run is a rerun after one with
+    # the wall PRIMING short of its place (see _step_with)
+    "quasi-steady rerun, p residual 1e-5": dict(SQUEEZE_FLOW_LOOPS, inertia=False),
 }
+#: How far (of the wall displacement) a quasi-steady rerun's last iterate was from the wall:
+#: 10 x the default coupling tolerance, a late Picard iteration's distance; 1e-2 is an early one.
+PRIMING = 1e-3
 log = logging.getLogger("bench.fluid")
 
 
@@ -172,6 +179,8 @@ def _step_with(setup: tuple, config: CaseConfig):
     write_case_dicts(case.case_dir, config)
     runner = FoamRunner(replace(case, config=config), mesh_motion=motion)
     runner.resume(name, 3)
+    if not config.inertia:  # the iterate the rerun goes on from
+        runner.step(t, dt, (1 - PRIMING) * d)
     t0 = time.perf_counter()
     res = runner.step(t, dt, d)
     return res, time.perf_counter() - t0, res.log_path.read_text()
