@@ -58,3 +58,13 @@ def test_the_fluid_is_quasi_steady_where_the_womersley_number_is_small():
     assert fluid_inertia(fast) == "transient"
     forced = load_scene("cases/default.toml", ["numerics.fluid_inertia=transient"])
     assert fluid_inertia(forced) == "transient"
+
+
+def test_the_fluid_case_drops_inertia_as_the_scene_resolves_it():
+    from orchestrator.models.foam_fluid import fluid_config
+
+    assert not fluid_config(load_scene("cases/default.toml")).inertia
+    transient = load_scene("cases/default.toml", ["numerics.fluid_inertia=transient"])
+    assert fluid_config(transient).inertia
+    fast = load_scene("cases/default.toml", [f"loading.omega={200 * math.pi}", "fluid.mu=0.1"])
+    assert fluid_config(fast).inertia
