@@ -94,7 +94,8 @@ class NumericsConfig:
         "auto",
         FLUID_INERTIA,
         doc="the fluid's unsteady inertia: transient (in OpenFOAM's ddt), quasi-steady (dropped; "
-        "each Picard iterate starts from the last) or auto (quasi-steady at Womersley <= 0.02)",
+        "each Picard iterate starts from the last) or auto (quasi-steady at a small Womersley "
+        "number: pi_groups.WOMERSLEY_QUASI_STEADY)",
     )
     vtu_interval: int = integer(1, 0, doc="write solid VTU and keep fluid fields every N steps (0: never)")
     tube_element: str = choice(
