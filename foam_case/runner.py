@@ -319,8 +319,7 @@ class FoamRunner:
         if self._pending is None:
             raise RuntimeError("accept: no successful step to accept")
         old = self.time_name
-        if not self.case.config.inertia:
-            self._restore_accepted(old)
+        self._restore_accepted(old)  # a quasi-steady step's accepted fields
         self.time_name, self.time = self._pending
         self._pending = None
         self.step_index += 1

@@ -17,6 +17,7 @@ from foam_case.case import CaseConfig, write_case
 from foam_case.mesh import box_mesh
 from foam_case.runner import FoamRunner
 from foam_case.units import FluidProperties
+from orchestrator.models.foam_fluid import SQUEEZE_FLOW_LOOPS
 
 pytestmark = [
     pytest.mark.openfoam,
@@ -26,8 +27,7 @@ pytestmark = [
 A, B, L = 5e-5, 7.5e-4, 1e-2
 DT = 1e-3
 MESH = box_mesh(A, B, L, 4, 6, 12)
-#: the orchestrator's outer-loop settings (orchestrator.models.foam_fluid.SQUEEZE_FLOW_LOOPS)
-LOOPS = dict(n_outer_correctors=100, outer_tolerance=1e-5, relax_u=0.9, pressure_rel_tol=0.05)
+LOOPS = SQUEEZE_FLOW_LOOPS  # the orchestrator's outer-loop settings
 CONVERGED = dict(LOOPS, n_outer_correctors=300, outer_tolerance=1e-8)
 CLOSURES = (0.01, 0.03, 0.06)  # of the half gap, at the ends of steps 1-3
 
