@@ -266,10 +266,13 @@ class LinearSolver:
         ps._call_pardiso(A, b)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        """Solve with the stored factorization."""
+        """Solve with the stored factorization; ``b`` of any real dtype (converted to float64)."""
         if self._A is None:
             raise RuntimeError("solve() before factorize()")
         t0 = time.perf_counter()
+        # PARDISO reads the buffer as float64 whatever its dtype: an int8 vector (scipy's
+        # LinearOperator probes with one) made it read and write past the array.
+        b = np.asarray(b, dtype=np.float64)
         if self.backend == "pardiso":
             ps = self._ps[self.mtype]
             ps.set_phase(33)

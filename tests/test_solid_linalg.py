@@ -45,6 +45,21 @@ def test_a_solve_is_one_substitution_without_iterative_refinement():
     assert np.linalg.norm(_full(A) @ x - b) <= 3.6e-12 * np.linalg.norm(b)
 
 
+def test_a_right_hand_side_of_another_dtype_is_solved_as_float64():
+    """PARDISO takes the buffer as float64 whatever its dtype; an int8 or int64 vector (an
+    int8 zero vector is what scipy's LinearOperator probes a matvec with) gives the float
+    solution, to round-off, instead of reading past the array."""
+    A = _laplacian(200, 0.0)
+    lin = LinearSolver(symmetric=True, backend="pardiso")
+    lin.factorize(A)
+    ones = np.ones(200)
+    ref = lin.solve(ones)
+    np.testing.assert_array_equal(lin.solve(np.zeros(200, dtype=np.int8)), np.zeros(200))
+    np.testing.assert_allclose(
+        lin.solve(np.ones(200, dtype=np.int64)), ref, rtol=0, atol=1e-15 * np.abs(ref).max()
+    )
+
+
 def test_an_indefinite_matrix_gets_the_indefinite_factorization_and_the_next_definite_one_cholesky():
     """Shifted past its third eigenvalue, the matrix has three negative ones: Cholesky fails,
     the solver factors it as symmetric indefinite and solves it to round-off (relative
