@@ -5,8 +5,6 @@ All tests run real pimpleFoam on a 48-cell cavity (well under a second per run).
 
 from __future__ import annotations
 
-import shutil
-
 import numpy as np
 import pytest
 
@@ -26,10 +24,7 @@ from foam_case.mesh import box_mesh
 from foam_case.runner import FoamRunner
 from foam_case.units import FluidProperties
 
-pytestmark = [
-    pytest.mark.openfoam,
-    pytest.mark.skipif(shutil.which(layout.SOLVER) is None, reason="pimpleFoam not on PATH"),
-]
+pytestmark = pytest.mark.openfoam  # skipped without OpenFOAM: tests/conftest.py
 
 A, B, L = 5e-5, 7.5e-4, 1e-2
 DT = 1e-4

@@ -7,8 +7,6 @@ quasi-steady (inertia-free) flow. All tests run pimpleFoam on a 288-cell box cav
 
 from __future__ import annotations
 
-import shutil
-
 import numpy as np
 import pytest
 
@@ -19,10 +17,7 @@ from foam_case.runner import FoamRunner
 from foam_case.units import FluidProperties
 from orchestrator.models.foam_fluid import SQUEEZE_FLOW_LOOPS
 
-pytestmark = [
-    pytest.mark.openfoam,
-    pytest.mark.skipif(shutil.which(layout.SOLVER) is None, reason="pimpleFoam not on PATH"),
-]
+pytestmark = pytest.mark.openfoam  # skipped without OpenFOAM: tests/conftest.py
 
 A, B, L = 5e-5, 7.5e-4, 1e-2
 DT = 1e-3
