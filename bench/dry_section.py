@@ -9,7 +9,9 @@ relative cavity-area change. From three factors r1 < r2 < r3 it estimates the ob
 p (h ~ 1/r) and the Richardson limit, and each level's error against the limit of the
 ``--reference`` family (hex2: hex1's three factors are not yet in the asymptotic range).
 
-    python3 bench/dry_section.py [--elements hex1,hex2] [--level coarse] [--factors 1,2,3]
+An element entry is a family (tube and matrix) or ``TUBE/MATRIX`` (e.g. ``hex2/hexs2``).
+
+    python3 bench/dry_section.py [--elements hex1,hex2,hex2/hexs2] [--level coarse] [--factors 1,2,3]
                                  [--levels draft,coarse,medium,fine]
 
 Written: bench/results/dry_section.{csv,json}.
@@ -58,7 +60,8 @@ def section_values(scene, lv: mesh.MeshLevel) -> dict[str, float]:
         state = result.state
     val = result.values
     return {
-        "free_dofs": sec.model.ndof - len(sec.fixed),  # the 2D section: x and y per node
+        # the 2D section's unknowns: x and y per node, less a mixed mesh's constrained nodes
+        "free_dofs": sec.model.ndof - len(set(sec.fixed.tolist()) | set(sec.model.constrained_dofs.tolist())),
         "stress": -val["force"] / (0.5 * scene.geometry.cell_width),
         "closure": val["closure"],
         "area_change": -(val["area"] - a0) / a0,
@@ -102,7 +105,8 @@ def main() -> None:
     factors = [int(x) for x in args.factors.split(",")]
     rows, summary = [], []
     for el in args.elements.split(","):
-        n = dataclasses.replace(base.numerics, tube_element=el, matrix_element=el)
+        tube, matrix = (el.split("/") + [el])[:2]
+        n = dataclasses.replace(base.numerics, tube_element=tube, matrix_element=matrix)
         scene = dataclasses.replace(base, numerics=n)
         fam = []
         for r in factors:

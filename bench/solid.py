@@ -31,7 +31,9 @@ the assembled ``K_ff`` (same dofs, same fixed set).
 Prints a table and writes bench/results/solid.{csv,json} (rows keyed by level and
 implementation; rows of other levels from earlier runs are kept in the JSON).
 
-    python3 bench/solid.py [--levels coarse medium] [--elements hex1 hexs2 hex2] [--repeat 5] [--old 6f1725b]
+    python3 bench/solid.py [--levels coarse medium] [--elements hex1 hexs2 hex2 hexs2/hex2] [--repeat 5] [--old 6f1725b]
+
+An ``--elements`` entry ``TUBE/MATRIX`` (e.g. ``hexs2/hex2``) mixes two quadratic families.
 """
 
 from __future__ import annotations
@@ -104,7 +106,7 @@ def displacement(points: np.ndarray, strain: float = STRAIN) -> np.ndarray:
 class Case:
     """One implementation on one mesh: model, fixed dofs, solver engine, displacement."""
 
-    def __init__(self, name: str, pkg, mesh, mats, element: str | None) -> None:
+    def __init__(self, name: str, pkg, mesh, mats, element: str | list[str] | None) -> None:
         from orchestrator.models.solid_cell import ZERO_DISPLACEMENT
 
         self.name = name
@@ -210,6 +212,17 @@ def hex1_check(old: Case, new: Case) -> dict:
     }
 
 
+def _per_region(spec: str) -> str | list[str]:
+    """A family, or ``TUBE/MATRIX`` as the element families per region id."""
+    from orchestrator.models.solid_cell import MATRIX, TUBE
+
+    if "/" not in spec:
+        return spec
+    fams = ["", ""]
+    fams[TUBE], fams[MATRIX] = spec.split("/")
+    return fams
+
+
 def measure(level: str, elements: list[str], repeat: int, solid_old) -> tuple[list[dict], dict]:
     import solid
     from orchestrator.models.solid_cell import materials
@@ -225,7 +238,7 @@ def measure(level: str, elements: list[str], repeat: int, solid_old) -> tuple[li
         for m in materials(scene)
     ]
     cases = [Case("old hex1", solid_old, mesh, mats_old, None)]
-    cases += [Case(f"new {e}", solid, mesh, materials(scene), e) for e in elements]
+    cases += [Case(f"new {e}", solid, mesh, materials(scene), _per_region(e)) for e in elements]
     for c in cases:
         c.run(record=False)
     for k in range(repeat):

@@ -10,11 +10,18 @@ edge, face and interior nodes); the solid's vector dofs are ``3 * node + compone
 higher-order node that coincides with a mesh point no element uses is that point: a mesh
 can carry its quadratic elements' mid-nodes as points (the cell's odd z layers).
 
-Element families (one per mesh, :data:`ELEMENTS`):
+Element families (:data:`ELEMENTS`):
 
 - ``"hex1"``: trilinear, 8 nodes, 2x2x2 Gauss points;
 - ``"hexs2"``: quadratic serendipity, 20 nodes, 3x3x3 Gauss points;
 - ``"hex2"``: triquadratic Lagrange, 27 nodes, 3x3x3 Gauss points.
+
+The two quadratic families mix in one mesh (:func:`element_families`): the basis is then
+``hex2``'s and a ``hexs2`` element's face and interior nodes follow the serendipity
+interpolant of its 20 nodes (:class:`SerendipityConstraint`). The serendipity space is the
+Lagrange space with those values, so such an element *is* the 20-node element; a ``hex2``
+element's face shared with a ``hexs2`` one takes the same constraint, which keeps the
+interface conforming.
 
 The geometry stays trilinear (the mesh's straight-edged hexes): the higher-order nodes
 sit at edge midpoints, face and element centres.
@@ -22,9 +29,11 @@ sit at edge midpoints, face and element centres.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 import skfem
 from scipy.spatial import cKDTree
 from skfem.io.meshio import INV_HEX_MAPPING
@@ -39,6 +48,8 @@ __all__ = [
     "HEX_FACES",
     "Discretisation",
     "FaceRule",
+    "SerendipityConstraint",
+    "element_families",
     "face_rule",
     "face_shape_functions",
     "match_faces",
@@ -103,6 +114,109 @@ def _check_element(element: str) -> None:
         raise ValueError(f"element = {element!r} is not one of {', '.join(ELEMENTS)}")
 
 
+#: Families that share a node layout and so can mix in one mesh: the basis family first.
+MIXABLE = ("hex2", "hexs2")
+
+
+def element_families(element: str | Sequence[str], n_regions: int) -> tuple[str, ...]:
+    """One element family per region from a family name or a sequence of them (one per region);
+    a mix must be of :data:`MIXABLE` families (hex1's nodes and z layers differ)."""
+    fams = (element,) * n_regions if isinstance(element, str) else tuple(element)
+    if len(fams) != n_regions:
+        raise ValueError(f"element must name one family or one per region ({n_regions}), got {len(fams)}")
+    for f in fams:
+        _check_element(f)
+    if len(set(fams)) > 1 and not set(fams) <= set(MIXABLE):
+        raise ValueError(
+            f"element families {sorted(set(fams))} cannot share a mesh: only {' and '.join(MIXABLE)} mix"
+        )
+    return fams
+
+
+class SerendipityConstraint:
+    """Serendipity elements on a Lagrange basis: the nodes beyond the serendipity element's
+    (face and interior nodes) of every serendipity element follow its interpolant.
+
+    Parameters
+    ----------
+    element_nodes : (M, nb) int
+        Nodes of each element in the Lagrange element's local order.
+    serendipity : (M,) bool
+        The elements that are serendipity elements.
+    lagrange, serendipity_element : scikit-fem elements
+        The Lagrange element (``ElementHex2`` or ``ElementQuad2``) and its serendipity
+        counterpart, whose nodes are the Lagrange element's first ``ns``.
+    n_nodes : int
+
+    Attributes
+    ----------
+    nodes : (c,) int
+        The constrained nodes, sorted. Their values are ``matrix @ values`` (:meth:`complete`).
+    mask : (n_nodes,) bool
+    groups : list of (elements, T)
+        Per pattern of constrained local nodes: the elements and the (nb, nb) local map
+        ``u_e = T u_e`` (identity rows for the free local nodes, interpolation weights on the
+        element's first ``ns`` nodes for the constrained ones).
+    """
+
+    def __init__(
+        self, element_nodes: np.ndarray, serendipity: np.ndarray, lagrange, serendipity_element, n_nodes: int
+    ) -> None:
+        ns, nb = len(serendipity_element.doflocs), element_nodes.shape[1]
+        extra = np.asarray(lagrange.doflocs, dtype=float)[ns:]
+        W = np.stack([serendipity_element.lbasis(extra.T, j)[0] for j in range(ns)], axis=1)
+        W[np.abs(W) < 1e-12] = 0.0  # a face node's weights are on that face's 8 nodes only
+        self.mask = np.zeros(n_nodes, dtype=bool)
+        self.mask[element_nodes[np.asarray(serendipity, dtype=bool), ns:]] = True
+        self.nodes = np.flatnonzero(self.mask)
+        local = self.mask[element_nodes[:, ns:]]  # (M, nb - ns)
+        patterns, inverse = np.unique(local, axis=0, return_inverse=True)
+        inverse = np.asarray(inverse).ravel()
+        self.groups: list[tuple[np.ndarray, np.ndarray]] = []
+        for k, pattern in enumerate(patterns):
+            if pattern.any():
+                T = np.eye(nb)
+                rows = ns + np.flatnonzero(pattern)
+                T[rows] = 0.0
+                T[rows, :ns] = W[pattern]
+                self.groups.append((np.flatnonzero(inverse == k), T))
+        # each constrained node's interpolation, from the first element that holds it (a shared
+        # face's two elements give the same weights on the same face nodes)
+        e, i = np.nonzero(local)
+        node = element_nodes[e, ns + i]
+        _, first = np.unique(node, return_index=True)
+        e, i = e[first], i[first]
+        rows = np.repeat(np.searchsorted(self.nodes, element_nodes[e, ns + i]), ns)
+        self.matrix = sp.csr_matrix(
+            (W[i].ravel(), (rows, element_nodes[e, :ns].ravel())), shape=(len(self.nodes), n_nodes)
+        )
+        self.matrix.eliminate_zeros()
+
+    def complete(self, values: np.ndarray) -> np.ndarray:
+        """Nodal ``values`` (n_nodes or more, ...) with the constrained nodes' rows set from the others."""
+        out = np.array(values, dtype=np.float64)
+        shape = out.shape
+        flat = out.reshape(shape[0], -1)  # rows past the mesh's nodes (e.g. a section's axial node) stay
+        flat[self.nodes] = self.matrix @ flat[: self.matrix.shape[1]]
+        return flat.reshape(shape)
+
+    def transform(self, fe: np.ndarray, Ke: np.ndarray | None, ncomp: int, n_extra: int = 0) -> None:
+        """Element forces (M, n) and tangents (M, n, n) in place to ``T^t fe`` and ``T^t Ke T``,
+        with ``T`` the local map on the element dofs (``ncomp`` per node, node-major, then
+        ``n_extra`` other dofs): the constrained dofs' rows and columns become zero."""
+        for elems, T in self.groups:
+            Td = np.kron(T, np.eye(ncomp))
+            if n_extra:
+                Td = np.block(
+                    [[Td, np.zeros((len(Td), n_extra))], [np.zeros((n_extra, len(Td))), np.eye(n_extra)]]
+                )
+            fe[elems] = fe[elems] @ Td
+            if Ke is not None:
+                m, n = len(elems), len(Td)
+                KT = (Ke[elems].reshape(m * n, n) @ Td).reshape(m, n, n)  # K T
+                Ke[elems] = (KT.transpose(0, 2, 1).reshape(m * n, n) @ Td).reshape(m, n, n).transpose(0, 2, 1)
+
+
 @dataclass(frozen=True, eq=False)
 class FaceRule:
     """Shape functions of a quadrilateral face at its quadrature points.
@@ -165,9 +279,13 @@ class Discretisation:
         Vertex ids per element, VTK hexahedron order.
     element : str
         A key of :data:`ELEMENTS`.
+    serendipity : (M,) bool, optional
+        With ``element = "hex2"``: the elements that are ``hexs2`` (:class:`SerendipityConstraint`).
 
     Attributes
     ----------
+    constraint : SerendipityConstraint or None
+        The constrained nodes of the ``hexs2`` elements of a mixed mesh.
     mesh : skfem.MeshHex
     basis : skfem.CellBasis
         The scalar basis (its dofs are the nodes).
@@ -185,7 +303,13 @@ class Discretisation:
         Reference coordinates of the quadrature points, m.
     """
 
-    def __init__(self, points: np.ndarray, hexes: np.ndarray, element: str = "hex1") -> None:
+    def __init__(
+        self,
+        points: np.ndarray,
+        hexes: np.ndarray,
+        element: str = "hex1",
+        serendipity: np.ndarray | None = None,
+    ) -> None:
         _check_element(element)
         hex_element, _, order = ELEMENTS[element]
         self.element = element
@@ -214,6 +338,7 @@ class Discretisation:
         self.w = np.ascontiguousarray(b.dx)
         self.x_q = np.ascontiguousarray(np.asarray(b.global_coordinates().value).transpose(1, 2, 0))
         self._face_local = self._face_local_nodes(el)
+        self.constraint = _constraint(element, serendipity, self.element_nodes, self.n_nodes, 3)
 
     @staticmethod
     def _face_local_nodes(el) -> np.ndarray:
@@ -266,6 +391,8 @@ class QuadDiscretisation:
         Vertex ids per element, counter-clockwise.
     element : str
         A key of :data:`SECTION_ELEMENTS`.
+    serendipity : (M,) bool, optional
+        As for :class:`Discretisation`.
 
     Attributes
     ----------
@@ -279,9 +406,13 @@ class QuadDiscretisation:
         Quadrature weight times the Jacobian determinant, m^2.
     x_q : (M, nq, 2) float
         Quadrature points, m.
+    constraint : SerendipityConstraint or None
+        As for :class:`Discretisation` (the interior node of a ``hexs2`` section element).
     """
 
-    def __init__(self, points: np.ndarray, quads: np.ndarray, element: str) -> None:
+    def __init__(
+        self, points: np.ndarray, quads: np.ndarray, element: str, serendipity: np.ndarray | None = None
+    ) -> None:
         if element not in SECTION_ELEMENTS:
             raise ValueError(f"element = {element!r} is not one of {', '.join(SECTION_ELEMENTS)}")
         quad_element, order = SECTION_ELEMENTS[element]
@@ -294,3 +425,20 @@ class QuadDiscretisation:
         self.dN = np.ascontiguousarray(np.stack([phi[0].grad for phi in b.basis]).transpose(2, 3, 0, 1))
         self.w = np.ascontiguousarray(b.dx)
         self.x_q = np.ascontiguousarray(np.asarray(b.global_coordinates().value).transpose(1, 2, 0))
+        self.constraint = _constraint(element, serendipity, self.element_nodes, len(self.nodes), 2)
+
+
+def _constraint(
+    element: str, serendipity: np.ndarray | None, element_nodes: np.ndarray, n_nodes: int, dim: int
+) -> SerendipityConstraint | None:
+    """The constraint of a mixed mesh's serendipity elements on the ``hex2`` basis, or None."""
+    if serendipity is None or not np.any(serendipity):
+        return None
+    if element != "hex2":
+        raise ValueError(f"serendipity elements mix into a hex2 basis, not {element!r}")
+    if len(serendipity) != len(element_nodes):
+        raise ValueError("serendipity must have one entry per element")
+    lagrange, ser = (
+        (skfem.ElementHex2, skfem.ElementHexS2) if dim == 3 else (skfem.ElementQuad2, skfem.ElementQuadS2)
+    )
+    return SerendipityConstraint(element_nodes, serendipity, lagrange(), ser(), n_nodes)

@@ -126,9 +126,19 @@ class DofPattern:
         Prescribed dofs (unique).
     symmetric : bool
         Store the upper triangle of K_ff only.
+    inactive : (c,) int, optional
+        Dofs that are neither unknown nor prescribed (their values follow others: a mixed
+        mesh's constrained nodes); element entries on them must be zero and are dropped.
     """
 
-    def __init__(self, edofs: np.ndarray, ndof: int, fixed_dofs: np.ndarray, symmetric: bool = True) -> None:
+    def __init__(
+        self,
+        edofs: np.ndarray,
+        ndof: int,
+        fixed_dofs: np.ndarray,
+        symmetric: bool = True,
+        inactive: np.ndarray | None = None,
+    ) -> None:
         fixed = np.unique(np.asarray(fixed_dofs, dtype=np.int64))
         if len(fixed) != len(np.asarray(fixed_dofs).ravel()):
             raise ValueError("fixed_dofs contains duplicates")
@@ -139,6 +149,8 @@ class DofPattern:
         self.fixed = np.asarray(fixed_dofs, dtype=np.int64).ravel()  # user order
         mask = np.zeros(ndof, bool)
         mask[self.fixed] = True
+        if inactive is not None:
+            mask[np.asarray(inactive, dtype=np.int64)] = True
         self.free = np.flatnonzero(~mask)
         self.nf, self.nd = len(self.free), len(self.fixed)
         self.fmap = np.full(ndof, -1, np.int64)

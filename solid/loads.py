@@ -48,6 +48,13 @@ class FacetSet:
         """Match (K, 4) vertex-id quads (any order/orientation) to faces of the model's hexes."""
         element, face = match_faces(model.hexes, quads)
         nodes = model.disc.face_nodes(element, face)
+        if model.constraint is not None and nodes.shape[1] == 9:
+            # a hexs2 face's centre follows its other 8 nodes: the face is the 8-node one
+            centre = model.constraint.mask[nodes[:, 8]]
+            if centre.all():
+                nodes = nodes[:, :8]
+            elif centre.any():
+                raise ValueError("a facet set must lie on faces of one element family (hex2 or hexs2)")
         rule = face_rule(nodes.shape[1])
         dA = np.linalg.norm(_area_vectors(rule, model.points[nodes]), axis=2)
         area_matrix = np.einsum("kg,ga,gb->kab", dA, rule.N, rule.N)

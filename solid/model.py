@@ -3,7 +3,8 @@
 The mesh comes as plain arrays: ``points`` (N, 3) in m, ``hexes`` (M, 8) in VTK
 hexahedron order, ``element_region`` (M,) indexing ``materials``. scikit-fem builds the
 element family's basis (:mod:`solid.discretisation`): trilinear ``"hex1"``, serendipity
-``"hexs2"`` or triquadratic ``"hex2"``. One kernel evaluates the internal forces and the
+``"hexs2"`` or triquadratic ``"hex2"``, or per region a mix of the two quadratic ones
+(hexs2 elements as hex2 elements with their extra nodes constrained). One kernel evaluates the internal forces and the
 element tangents of all elements and quadrature points from its arrays with numpy
 batched products (scikit-fem's generic form assembly is ~20x slower for these elements).
 
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .discretisation import Discretisation, match_faces
+from .discretisation import Discretisation, SerendipityConstraint, element_families, match_faces
 from .geometry import hex_jacobians
 from .materials import (
     VOIGT_I,
@@ -117,8 +118,23 @@ class _Hyperelastic:
     _phi: np.ndarray
     _Minv: np.ndarray
 
+    #: The constrained nodes of a mixed mesh's serendipity elements (None: no constraint).
+    constraint: SerendipityConstraint | None = None
+
     def deformation_gradient(self, u: np.ndarray, elems: np.ndarray | slice = slice(None)) -> np.ndarray:
         raise NotImplementedError
+
+    def nodal(self, u: np.ndarray) -> np.ndarray:
+        """``u`` as (n_nodes, 3) floats, the constrained nodes' values from the others."""
+        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
+        return u if self.constraint is None else self.constraint.complete(u)
+
+    @property
+    def constrained_dofs(self) -> np.ndarray:
+        """Dofs whose values follow others (a mixed mesh's serendipity nodes): no unknowns."""
+        if self.constraint is None:
+            return np.zeros(0, dtype=np.int64)
+        return (3 * self.constraint.nodes[:, None] + np.arange(3)).ravel()
 
     @staticmethod
     def _pressure_space(w: np.ndarray, x_q: np.ndarray, linear: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -182,13 +198,13 @@ class _Hyperelastic:
 
     def strain_energy(self, u: np.ndarray) -> float:
         """Total stored energy, J (nan if some element is inverted)."""
-        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
+        u = self.nodal(u)
         parts = [self._constitutive(r, e, u, need_D=False) for r, e in self._batches()]
         return float("nan") if any(p is None for p in parts) else float(sum(p.W.sum() for p in parts))
 
     def jacobian_range(self, u: np.ndarray) -> dict[int, dict[str, float]]:
         """Per region: min/max of J at the quadrature points and of the projected dilatation ``Pi J``."""
-        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
+        u = self.nodal(u)
         out: dict[int, dict[str, float]] = {}
         for r, e in self._batches():
             J = det3(self.deformation_gradient(u, e))
@@ -204,7 +220,7 @@ class _Hyperelastic:
 
     def second_piola_kirchhoff(self, u: np.ndarray) -> np.ndarray:
         """S at the quadrature points (M, q, 3, 3), Pa (element pressure in mixed regions)."""
-        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
+        u = self.nodal(u)
         out = np.full((self.n_elements, self.nq, 3, 3), np.nan)
         for r, e in self._batches():
             ev = self._constitutive(r, e, u, need_D=False)
@@ -214,7 +230,7 @@ class _Hyperelastic:
 
     def cauchy_stress(self, u: np.ndarray) -> np.ndarray:
         """Cauchy stress at the quadrature points (M, q, 3, 3), Pa."""
-        F = self.deformation_gradient(np.asarray(u).reshape(-1, 3))
+        F = self.deformation_gradient(self.nodal(u))
         S = self.second_piola_kirchhoff(u)
         J = det3(F)
         return F @ S @ F.transpose(0, 1, 3, 2) / J[..., None, None]
@@ -233,8 +249,9 @@ class SolidModel(_Hyperelastic):
         Index into ``materials`` per element.
     materials : sequence of Material
         One material per region.
-    element : {"hex1", "hexs2", "hex2"}
-        Element family of the whole mesh (:data:`solid.discretisation.ELEMENTS`).
+    element : {"hex1", "hexs2", "hex2"} or sequence of them
+        Element family of the whole mesh (:data:`solid.discretisation.ELEMENTS`), or one per
+        region (``hex2`` and ``hexs2`` mix: :func:`solid.discretisation.element_families`).
     mean_dilatation : bool or sequence of bool, optional
         Per region: mixed volumetric formulation with the condensed element pressure
         (default: True where the material has a volumetric part, i.e. Neo-Hookean).
@@ -258,7 +275,7 @@ class SolidModel(_Hyperelastic):
         hexes: np.ndarray,
         element_region: np.ndarray,
         materials: Sequence[Material],
-        element: str = "hex1",
+        element: str | Sequence[str] = "hex1",
         mean_dilatation: bool | Sequence[bool] | None = None,
         chunk: int | None = None,
     ) -> None:
@@ -288,8 +305,16 @@ class SolidModel(_Hyperelastic):
                 "check the VTK node order (bottom 0-1-2-3 counter-clockwise, 4-7 above)"
             )
 
-        self.element = element
-        self.disc = disc = Discretisation(vertices, self.hexes, element)
+        self.families = element_families(element, nreg)
+        #: the basis family (hex2 for a mix; its hexs2 elements are constrained)
+        self.element = element = self.families[0] if len(set(self.families)) == 1 else "hex2"
+        serendipity = (  # a uniform hexs2 mesh is native
+            np.asarray([f == "hexs2" for f in self.families])[self.element_region]
+            if element == "hex2"
+            else None
+        )
+        self.disc = disc = Discretisation(vertices, self.hexes, element, serendipity)
+        self.constraint = disc.constraint
         self.points = disc.nodes
         self.n_vertices = len(vertices)
         self.n_nodes = disc.n_nodes
@@ -312,7 +337,7 @@ class SolidModel(_Hyperelastic):
         self._Ke: np.ndarray | None = None
         log.info(
             "SolidModel: %s, %d nodes, %d hexes, %d regions, mixed pressure %s",
-            element,
+            "/".join(self.families),
             self.n_nodes,
             self.n_elements,
             nreg,
@@ -343,7 +368,7 @@ class SolidModel(_Hyperelastic):
         u : (n_nodes, 3) or (ndof,) displacement, m.
         tangent : compute the (M, 3 nb, 3 nb) element stiffness matrices too.
         """
-        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
+        u = self.nodal(u)
         nb, nq = self.nb, self.nq
         fe = np.zeros((self.n_elements, 3 * nb))
         if tangent and self._Ke is None:
@@ -384,6 +409,8 @@ class SolidModel(_Hyperelastic):
                 cofdN = (dN @ cofactor3(F).transpose(0, 1, 3, 2)).reshape(m, nq, 3 * nb)  # (q, a i)
                 g = (self._phi[e] * w[:, :, None]).transpose(0, 2, 1) @ cofdN  # (m, k, 3 nb)
                 Ke[e] += g.transpose(0, 2, 1) @ (ev.H @ g)
+        if self.constraint is not None:
+            self.constraint.transform(fe, Ke if tangent else None, 3)
         f = np.bincount(self.edofs.ravel(), weights=fe.ravel(), minlength=self.ndof)
         return KernelResult(f, Ke if tangent else None, valid, min_J)
 
@@ -396,4 +423,7 @@ class SolidModel(_Hyperelastic):
         Me = np.zeros((self.n_elements, self.nb, 3, self.nb, 3))
         for i in range(3):
             Me[:, :, i, :, i] = Mab
-        return Me.reshape(self.n_elements, 3 * self.nb, 3 * self.nb)
+        Me = Me.reshape(self.n_elements, 3 * self.nb, 3 * self.nb)
+        if self.constraint is not None:
+            self.constraint.transform(np.zeros(Me.shape[:2]), Me, 3)
+        return Me

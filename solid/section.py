@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .discretisation import QuadDiscretisation
+from .discretisation import QuadDiscretisation, element_families
 from .materials import Material, cofactor3
 from .model import _VOIGT_OF, KernelResult, _Hyperelastic, mixed_regions
 
@@ -55,9 +55,10 @@ class SectionModel(_Hyperelastic):
     element_region : (M,) int
         Index into ``materials`` per element.
     materials : sequence of Material
-    element : {"hex1", "hexs2", "hex2"}
+    element : {"hex1", "hexs2", "hex2"} or sequence of them
         The element family whose section is used
-        (:data:`~solid.discretisation.SECTION_ELEMENTS`).
+        (:data:`~solid.discretisation.SECTION_ELEMENTS`), or one per region as for
+        :class:`~solid.model.SolidModel`.
     mean_dilatation : bool or sequence of bool, optional
         As for :class:`~solid.model.SolidModel` (P0 pressure for ``hex1``, P1 otherwise).
 
@@ -75,7 +76,7 @@ class SectionModel(_Hyperelastic):
         quads: np.ndarray,
         element_region: np.ndarray,
         materials: Sequence[Material],
-        element: str = "hex1",
+        element: str | Sequence[str] = "hex1",
         mean_dilatation: bool | Sequence[bool] | None = None,
     ) -> None:
         vertices = np.ascontiguousarray(points, dtype=np.float64)
@@ -96,7 +97,15 @@ class SectionModel(_Hyperelastic):
         if not np.all(area2 > 0):
             raise ValueError(f"{int(np.sum(area2 <= 0))} quads are not counter-clockwise")
         self.mean_dilatation = mixed_regions(self.materials, mean_dilatation)
-        disc = QuadDiscretisation(vertices, quads, element)
+        self.families = element_families(element, len(self.materials))
+        element = self.families[0] if len(set(self.families)) == 1 else "hex2"
+        serendipity = (  # a uniform hexs2 mesh is native
+            np.asarray([f == "hexs2" for f in self.families])[self.element_region]
+            if element == "hex2"
+            else None
+        )
+        disc = QuadDiscretisation(vertices, quads, element, serendipity)
+        self.constraint = disc.constraint
         self.element, self.quads = element, quads
         self.nodes_per_edge = 2 if element == "hex1" else 3
         self.element_nodes = disc.element_nodes
@@ -140,7 +149,7 @@ class SectionModel(_Hyperelastic):
 
     def kernel(self, u: np.ndarray, tangent: bool = True) -> KernelResult:
         """Internal forces (N/m) and, optionally, element tangents (M, 2 nb + 1, 2 nb + 1), N/m^2."""
-        u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
+        u = self.nodal(u)
         ne = self.edofs.shape[1]
         fe = np.zeros((self.n_elements, ne))
         Ke = np.zeros((self.n_elements, ne, ne)) if tangent else None
@@ -169,6 +178,8 @@ class SectionModel(_Hyperelastic):
                 cof = cofactor3(ev.F)[..., _I, _J]  # (m, q, 5)
                 g = (self._phi[e] * ev.w[..., None]).transpose(0, 2, 1) @ (B @ cof[..., None])[..., 0]
                 Ke[e] += g.transpose(0, 2, 1) @ (ev.H @ g)
+        if self.constraint is not None:
+            self.constraint.transform(fe, Ke, 2, n_extra=1)
         f = np.bincount(self.edofs.ravel(), weights=fe.ravel(), minlength=self.ndof)
         return KernelResult(f, Ke, valid, min_J)
 

@@ -8,7 +8,14 @@ import numpy as np
 
 from .discretisation import HEX_FACES
 
-__all__ = ["structured_hexes", "box_mesh", "quarter_annulus_mesh", "boundary_quads", "select_quads"]
+__all__ = [
+    "structured_hexes",
+    "box_mesh",
+    "distorted_box",
+    "quarter_annulus_mesh",
+    "boundary_quads",
+    "select_quads",
+]
 
 
 def structured_hexes(nx: int, ny: int, nz: int) -> np.ndarray:
@@ -43,6 +50,18 @@ def box_mesh(lx: float, ly: float, lz: float, nx: int, ny: int, nz: int) -> tupl
     """Box [0, lx] x [0, ly] x [0, lz] (m) in nx x ny x nz hexes: (points, hexes)."""
     pts = _grid_points(np.linspace(0, lx, nx + 1), np.linspace(0, ly, ny + 1), np.linspace(0, lz, nz + 1))
     return pts, structured_hexes(nx, ny, nz)
+
+
+def distorted_box(
+    n: int = 3, size: float = 1e-3, seed: int = 0, amp: float = 0.25
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cube of side ``size`` (m) in n^3 hexes whose interior vertices are moved randomly by up
+    to ``amp`` times the spacing in each direction (the patch tests' mesh): (points, hexes)."""
+    rng = np.random.default_rng(seed)
+    P, H = box_mesh(size, size, size, n, n, n)
+    interior = np.all((P > 1e-9 * size) & (P < size * (1 - 1e-9)), axis=1)
+    P[interior] += amp * size / n * rng.uniform(-1, 1, (interior.sum(), 3))
+    return P, H
 
 
 def quarter_annulus_mesh(

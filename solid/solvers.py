@@ -192,8 +192,13 @@ class _Engine:
     def __init__(self, model: SolidModel, fixed_dofs: np.ndarray, options: NewtonOptions) -> None:
         self.model = model
         self.options = options
+        fixed_dofs = np.asarray(fixed_dofs)
         self.pattern = DofPattern(
-            model.edofs, model.ndof, np.asarray(fixed_dofs), symmetric=options.follower_stiffness != "full"
+            model.edofs,
+            model.ndof,
+            fixed_dofs,
+            symmetric=options.follower_stiffness != "full",
+            inactive=np.setdiff1d(model.constrained_dofs, fixed_dofs),
         )
         self.lin = LinearSolver(symmetric=self.pattern.symmetric, backend=options.linear_solver)
         self._factor_tag: object = None  # identifies what the stored factor belongs to
@@ -440,7 +445,7 @@ class StaticSolver:
             log.warning("StaticSolver: %s", info.message)
             if o.raise_on_failure:
                 raise RuntimeError(info.message)
-        u = u.reshape(-1, 3)
+        u = self.model.nodal(u)  # a mixed mesh's constrained nodes, which Newton does not move
         if t is None or t == state.t:
             return state.replace(u=u), info
         dt = t - state.t  # quasi-static sequence: backward-difference velocity and acceleration
@@ -472,7 +477,7 @@ class StaticSolver:
         du = np.zeros(self.model.ndof)
         du[eng.free] = eng.lin.solve(-(eng._fd_matrix @ d))
         du[eng.fixed] = d
-        return du.reshape(-1, 3)
+        return self.model.nodal(du)
 
 
 class DynamicSolver:
@@ -520,7 +525,7 @@ class DynamicSolver:
         rhs = -r[eng.free] - eng.pattern.fd.matrix(self._m_fd) @ a[eng.fixed]
         a[eng.free] = lin.solve(rhs)
         lin.release()
-        return state.replace(a=a.reshape(-1, 3))
+        return state.replace(a=self.model.nodal(a))
 
     def _kinematics(self, u, un, vn, an, dt):
         am, af, beta, gamma = self.scheme.coefficients()
@@ -595,9 +600,8 @@ class DynamicSolver:
         info.increments += 1
         if ok:
             v1, a1 = self._kinematics(u1, un, vn, an, dt)
-            return state.replace(
-                u=u1.reshape(-1, 3), v=v1.reshape(-1, 3), a=a1.reshape(-1, 3), t=state.t + dt
-            )
+            nodal = self.model.nodal
+            return state.replace(u=nodal(u1), v=nodal(v1), a=nodal(a1), t=state.t + dt)
         info.cuts += 1
         if depth >= self.options.max_cuts:
             return None

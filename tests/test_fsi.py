@@ -85,16 +85,17 @@ def test_second_order_time_keeps_the_mass_balance_in_its_own_differences(tmp_pat
     assert np.max(np.abs(q - euler)) > 2e-2 * q.max()
 
 
-def test_the_default_quadratic_solid_keeps_the_balances_with_openfoam(tmp_path):
-    """Default triquadratic elements (27-node hexes) on the draft cell, 6 steps: OpenFOAM's
-    face forces enter through the faces' shape functions and the fluid's work is counted on
-    the solid's nodes, so top work = strain energy + fluid work within 5e-5 (measured
-    2.2e-5). The fluid follows the wall's vertices and mid-nodes along z, the solid's cavity
-    is bounded by its faces curved in the section: exit flow and the solid cavity's volume
-    rate agree within 5e-3 of the peak flow every step (the issue's bound; measured 3.5e-3
-    with BDF2, 3.3e-3 with backward Euler)."""
-    s = load_scene("cases/default.toml", SETTINGS[2:])
-    assert s.numerics.tube_element == "hex2"
+@pytest.mark.parametrize("tube", ["hex2", "hexs2"], ids=["default", "hexs2_tube"])
+def test_the_default_quadratic_solid_keeps_the_balances_with_openfoam(tmp_path, tube):
+    """Default triquadratic elements (27-node hexes) on the draft cell, 6 steps, and a 20-node
+    tube in them: OpenFOAM's face forces enter through the faces' shape functions and the
+    fluid's work is counted on the solid's nodes, so top work = strain energy + fluid work
+    within 5e-5 (measured 2.2e-5, hexs2 tube 2.2e-5). The fluid follows the wall's vertices and
+    mid-nodes along z, the solid's cavity is bounded by its faces curved in the section: exit
+    flow and the solid cavity's volume rate agree within 5e-3 of the peak flow every step (the
+    issue's bound; measured 3.4-3.5e-3 with BDF2 for both tubes, 3.3e-3 with backward Euler)."""
+    s = load_scene("cases/default.toml", [*SETTINGS[2:], f"numerics.tube_element={tube}"])
+    assert s.numerics.matrix_element == "hex2"
     openfoam_run(s, tmp_path).run(progress=False)
     h = read(tmp_path)
     loss = -history_rates(s.numerics.time_scheme, h["cavity_volume"], s.time_step)

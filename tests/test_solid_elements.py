@@ -23,21 +23,12 @@ from solid import (
 )
 from solid.discretisation import HEX_FACES
 from solid.materials import det3
-from solid.simple_meshes import boundary_quads, box_mesh, quarter_annulus_mesh, select_quads
+from solid.simple_meshes import boundary_quads, box_mesh, distorted_box, quarter_annulus_mesh, select_quads
 
 FAMILIES = ("hex1", "hexs2", "hex2")
 TUBE = SaintVenantKirchhoff(2000e6, 0.35)
 G = 10e6
 MATRIX = NeoHookean(G, 0.4999)
-
-
-def _distorted_box(n=3, size=1e-3, seed=0, amp=0.25):
-    """Box of n^3 hexes whose interior vertices are moved randomly by up to amp x the spacing."""
-    rng = np.random.default_rng(seed)
-    P, H = box_mesh(size, size, size, n, n, n)
-    interior = np.all((P > 1e-9 * size) & (P < size * (1 - 1e-9)), axis=1)
-    P[interior] += amp * size / n * rng.uniform(-1, 1, (interior.sum(), 3))
-    return P, H
 
 
 def _model(P, H, material, element):
@@ -67,7 +58,7 @@ def test_patch_linear_field_every_node(element, material, tol, scale):
     Tolerance, max |u - A X| / max |A X|: SVK 5e-14 (measured <= 7.0e-15, hexs2), Neo-Hookean
     at nu = 0.4995 with the condensed pressure 1e-12 (measured <= 2.6e-13, hexs2; the volumetric
     stiffness ~ 1000 G amplifies the round-off)."""
-    P, H = _distorted_box()
+    P, H = distorted_box()
     model = _model(P, H, material, element)
     A = scale * np.array([[1.0, 0.3, -0.2], [0.1, -0.8, 0.4], [-0.3, 0.2, 0.5]])
     exact = model.points @ A.T
@@ -284,7 +275,7 @@ def test_follower_pressure_on_a_face_resultant_and_nodal_shares(element):
 
 
 def _randomly_deformed_box(element):
-    P, H = _distorted_box()
+    P, H = distorted_box()
     model = _model(P, H, TUBE, element)
     rng = np.random.default_rng(1)
     u = 0.05 * 1e-3 / 3 * rng.uniform(-1, 1, (model.n_nodes, 3))  # any nodal values: curved faces
@@ -325,7 +316,7 @@ def test_enclosed_volume_of_box_cavity(element):
     (non-planar, bilinear) faces around it. enclosed_volume (side='outside', each axis) equals
     the removed hex's volume undeformed, and det(I + A) times it under u = A X. Tolerance 3e-15
     (measured <= 6.7e-16)."""
-    P, H = _distorted_box()
+    P, H = distorted_box()
     centre = 13
     model = _model(P, np.delete(H, centre, axis=0), TUBE, element)
     cavity = FacetSet.from_quads(model, H[centre][HEX_FACES])

@@ -17,19 +17,11 @@ from solid import (
     nodal_reactions,
     node_dofs,
 )
-from solid.simple_meshes import boundary_quads, box_mesh, select_quads
+from solid.simple_meshes import boundary_quads, distorted_box, select_quads
 from solid.verification import face_dofs, lame_cylinder
 
 TUBE = SaintVenantKirchhoff(2000e6, 0.35)
 MATRIX = NeoHookean(10e6, 0.4995)
-
-
-def _distorted_box(n=3, size=1e-3, seed=0, amp=0.25):
-    rng = np.random.default_rng(seed)
-    P, H = box_mesh(size, size, size, n, n, n)
-    interior = np.all((P > 1e-9 * size) & (P < size * (1 - 1e-9)), axis=1)
-    P[interior] += amp * size / n * rng.uniform(-1, 1, (interior.sum(), 3))
-    return P, H
 
 
 @pytest.mark.parametrize("scale", [1e-6, 0.05], ids=["small", "finite"])
@@ -38,7 +30,7 @@ def test_patch_linear_field(material, scale):
     """Distorted 3x3x3 mesh: boundary nodes prescribed u = A X (|A| ~ scale); the interior nodes
     reproduce the linear field (homogeneous F, one material) to round-off: 1e-12 of max|u|
     (measured 1.6e-14)."""
-    P, H = _distorted_box()
+    P, H = distorted_box()
     model = SolidModel(P, H, np.zeros(len(H), int), [material])
     A = scale * np.array([[1.0, 0.3, -0.2], [0.1, -0.8, 0.4], [-0.3, 0.2, 0.5]])
     exact = P @ A.T
@@ -50,7 +42,7 @@ def test_patch_linear_field(material, scale):
 
 
 def _clamped_block_with_top_load(load_kind, magnitude):
-    P, H = _distorted_box(n=3, amp=0.15)
+    P, H = distorted_box(n=3, amp=0.15)
     model = SolidModel(P, H, np.zeros(len(H), int), [MATRIX])
     size = 1e-3
     fixed = face_dofs(P, 1, 0.0, [0, 1, 2])
@@ -88,7 +80,7 @@ def test_reactions_balance_applied_tractions(kind):
 def test_enclosed_volume_closed_box_affine():
     """Volume enclosed by all boundary facets of a distorted box under an affine map (side='inside'),
     every axis: det(I + A) x V0 to 1e-12 (exact for planar faces)."""
-    P, H = _distorted_box()
+    P, H = distorted_box()
     model = SolidModel(P, H, np.zeros(len(H), int), [TUBE])
     fs = FacetSet.from_quads(model, boundary_quads(H))
     A = np.array([[0.05, 0.02, -0.01], [0.0, -0.03, 0.02], [0.01, 0.0, 0.04]])

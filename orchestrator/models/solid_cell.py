@@ -71,10 +71,17 @@ def materials(scene: Scene) -> list:
     return mats
 
 
+def elements(scene: Scene) -> list[str]:
+    """Element families indexed by region id, as :func:`materials`."""
+    fams = [""] * 2
+    fams[MATRIX] = scene.numerics.matrix_element
+    fams[TUBE] = scene.numerics.tube_element
+    return fams
+
+
 def solid_model(scene: Scene, mesh: SolidMesh) -> SolidModel:
     """The solid model of a cell's (or a section's) mesh with the scene's materials and elements."""
-    n = scene.numerics
-    return SolidModel(mesh.points, mesh.hexes, mesh.region, materials(scene), element=n.tube_element)
+    return SolidModel(mesh.points, mesh.hexes, mesh.region, materials(scene), element=elements(scene))
 
 
 def section_model(scene: Scene, meshes: SectionMeshes) -> SectionModel:
@@ -86,7 +93,7 @@ def section_model(scene: Scene, meshes: SectionMeshes) -> SectionModel:
         meshes.section_quads,
         meshes.solid.region,
         materials(scene),
-        element=scene.numerics.tube_element,
+        element=elements(scene),
     )
 
 

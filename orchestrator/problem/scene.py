@@ -105,14 +105,19 @@ class NumericsConfig:
         "hex2",
         _solid_elements,
         doc="matrix elements, pressure condensed per element (P0 for hex1, P1 for hexs2 and hex2);"
-        " today the tube's (one family per mesh keeps the interface conforming)",
+        " the tube's, or hexs2 with a hex2 tube and hex2 with a hexs2 tube (their shared faces "
+        "are constrained to the 20-node trace)",
     )
 
     def __post_init__(self):
-        if self.matrix_element != self.tube_element:
+        mixable = importlib.import_module("solid.discretisation").MIXABLE
+        if self.matrix_element != self.tube_element and not {self.matrix_element, self.tube_element} <= set(
+            mixable
+        ):
             raise SceneError(
-                f"numerics.matrix_element = {self.matrix_element!r} must equal numerics.tube_element = "
-                f"{self.tube_element!r} (one element family per mesh)"
+                f"numerics.matrix_element = {self.matrix_element!r} with numerics.tube_element = "
+                f"{self.tube_element!r}: the two must be equal unless both are one of "
+                f"{', '.join(mixable)}"
             )
 
 
