@@ -82,7 +82,6 @@ def one_line_error(capsys) -> str:
         (["--levels", "coarse"], "--levels coarse: at least 2 levels are needed"),
         (["--levels", "medium,coarse"], "--levels medium,coarse: give distinct levels coarse to fine"),
         (["--levels", "coarse,coarse"], "--levels coarse,coarse: give distinct levels coarse to fine"),
-        (["--steps", "36"], "--steps 36: at least 2 values are needed"),
         (["--steps", "36,18"], "--steps 36,18: give them strictly increasing"),
         (["--steps", "36,36"], "--steps 36,36: give them strictly increasing"),
         (["--steps", "2,4"], "--steps 2,4: steps per cycle must be integers >= 4"),
@@ -198,6 +197,18 @@ def test_a_rerun_with_another_scene_into_the_same_directory_is_refused(slice_lad
     out = slice_ladder
     assert main(["converge", SCENE, "--out", str(out), *SLICE_LADDER, "--set", "fluid.mu=2.0"]) == 2
     assert "was made by a different sweep: point coarse-24 differs in fluid.mu" in one_line_error(capsys)
+
+
+def test_one_steps_value_is_a_mesh_study_alone(tmp_path):
+    """``--steps 12``: two levels at 12 steps per cycle, no time points and no time estimate;
+    the mesh study falls back (two levels, draft outside the family) and says so."""
+    out = tmp_path / "mesh_only"
+    options = ["--levels", "draft,coarse", "--steps", "12", "--fidelity", "slice", *HEX1]
+    assert main(["converge", SCENE, "--out", str(out), "--quiet", *options]) == 0
+    assert sorted(read_results(out)) == ["coarse-12", "draft-12"]
+    sigma = json.loads((out / "report.json").read_text())["quantities"]["efficiency"]
+    assert sigma["time"] is None
+    assert sigma["mesh"]["status"] != "asymptotic" and sigma["mesh"]["warning"]
 
 
 # ------------------------------------------------------------------ the 3D ladder

@@ -116,7 +116,8 @@ def test_a_killed_run_resumes_to_the_uninterrupted_history(straight, tmp_path):
     iterations per step (the checkpoint holds the solid state, the fluid's accepted volume,
     the predictor's history and the IQN-ILS columns; the solid's modified Newton reuses a
     factorization only within a step, so the resumed steps repeat the straight run's
-    solves): equal to 1e-13 relative (round-off)."""
+    solves): equal to 1e-13 relative (round-off). The summary's wall time covers both
+    sessions."""
     s, ref, _ = straight
     code = (
         "import sys; from orchestrator.problem.scene import load_scene; "
@@ -147,6 +148,9 @@ def test_a_killed_run_resumes_to_the_uninterrupted_history(straight, tmp_path):
     for key in ("stress_avg", "p_center", "cavity_volume", "fluid_work"):
         np.testing.assert_allclose(b[key], a[key], rtol=1e-13, atol=0)
     assert result.summary["efficiency"] == pytest.approx(straight[2].summary["efficiency"], rel=1e-13)
+    # the summary's time is the whole run's, the steps before the kill included
+    assert result.summary["wall_time_s"] >= float(np.sum(b["wall_time_s"][1:]))
+    assert 0 < result.summary["time_split_s"]["other"] < result.summary["wall_time_s"]
 
 
 def test_a_fluid_failing_on_the_predictor_stops_as_fluid_failed(tmp_path):

@@ -156,6 +156,7 @@ class CoupledRun:
             "fluid": self.fluid.restart_token(),
             "fluid_work": self.fluid_work,
             "closure_max": self.closure_max,
+            "timers": {"fluid": self.timers.fluid, "solid": self.timers.solid},
         }
         arrays = {f"solid_{k}": v for k, v in self.solid.restart_token().items()}
         arrays["previous"] = np.array(self.previous[-PREDICTOR_HISTORY:])
@@ -173,6 +174,11 @@ class CoupledRun:
         self.accelerator.load_state(_prefixed(arrays, "qn_"))
         # Rows after the checkpoint (a kill between row and checkpoint) are redone.
         self.history.truncate(self.step + 1)
+        # the earlier sessions' time: the summary's is the whole run's (the checkpoint is
+        # written within a step, so its total comes from the steps' rows)
+        spent = meta.get("timers", {})
+        self.timers.fluid, self.timers.solid = float(spent.get("fluid", 0.0)), float(spent.get("solid", 0.0))
+        self.timers.total = float(np.nansum(self.history.arrays()["wall_time_s"][1:]))
         if self.series is not None:
             interval = self.scene.numerics.vtu_interval
             for step in range(0, self.step + 1, interval):

@@ -291,7 +291,7 @@ def cmd_converge(args: argparse.Namespace) -> int:
         if key in ("numerics.mesh", "numerics.steps_per_cycle"):
             raise CommandError(f"--set {text}: the ladder sets {key}; give --levels or --steps instead")
     levels = parse_levels(args.levels or ",".join(DEFAULT_LEVELS))
-    steps = parse_steps(args.steps or ",".join(map(str, DEFAULT_STEPS)))
+    steps = parse_steps(args.steps or ",".join(map(str, DEFAULT_STEPS)), least=1)
     check_out_dir(args.out)
     ladder = build_ladder(load_scene(args.scene, args.overrides), levels, steps, args.fidelity)
     sweep = ladder_sweep(ladder)
@@ -534,7 +534,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="mesh levels coarse to fine, comma-separated (default coarse,medium,fine; "
         "draft is outside their refinement family)",
     )
-    p.add_argument("--steps", help="steps per cycle, increasing (default 18,36,72)")
+    p.add_argument(
+        "--steps", help="steps per cycle, increasing (default 18,36,72; one value: a mesh study alone)"
+    )
     p.add_argument(
         "--fidelity", metavar="3d|slice", help="the model (default: the scene's; auto resolved once)"
     )
