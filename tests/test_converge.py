@@ -209,6 +209,7 @@ def test_one_steps_value_is_a_mesh_study_alone(tmp_path):
     sigma = json.loads((out / "report.json").read_text())["quantities"]["efficiency"]
     assert sigma["time"] is None
     assert sigma["mesh"]["status"] != "asymptotic" and sigma["mesh"]["warning"]
+    assert "no time study (one steps-per-cycle value)" in (out / "report.md").read_text()
 
 
 # ------------------------------------------------------------------ the 3D ladder

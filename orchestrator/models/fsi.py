@@ -46,6 +46,7 @@ close unevenly (at the exit, at large omega*mu).
 from __future__ import annotations
 
 import logging
+import math
 import time
 from pathlib import Path
 
@@ -175,9 +176,11 @@ class CoupledRun:
         # Rows after the checkpoint (a kill between row and checkpoint) are redone.
         self.history.truncate(self.step + 1)
         # the earlier sessions' time: the summary's is the whole run's (the checkpoint is
-        # written within a step, so its total comes from the steps' rows)
+        # written within a step, so its total comes from the steps' rows; an older checkpoint
+        # has no timers: the fluid/solid split is then unknown, nan)
         spent = meta.get("timers", {})
-        self.timers.fluid, self.timers.solid = float(spent.get("fluid", 0.0)), float(spent.get("solid", 0.0))
+        self.timers.fluid = float(spent.get("fluid", math.nan))
+        self.timers.solid = float(spent.get("solid", math.nan))
         self.timers.total = float(np.nansum(self.history.arrays()["wall_time_s"][1:]))
         if self.series is not None:
             interval = self.scene.numerics.vtu_interval

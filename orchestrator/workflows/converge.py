@@ -455,9 +455,14 @@ def report_text(result: ConvergeResult) -> str:
     lines = [
         f"# Discretisation error: {scene.name} ({ladder.model} model)",
         "",
-        f"Mesh study at {ladder.steps[-1]} steps per cycle over {', '.join(ladder.levels)}; time study "
-        f"on {ladder.levels[-1]} over {', '.join(map(str, ladder.steps))} steps per cycle; shared point "
-        f"{point_id(ladder.levels[-1], ladder.steps[-1])}. Formal orders: mesh {MESH_ORDER:g}, time "
+        f"Mesh study at {ladder.steps[-1]} steps per cycle over {', '.join(ladder.levels)}; "
+        + (
+            f"time study on {ladder.levels[-1]} over {', '.join(map(str, ladder.steps))} steps per cycle; "
+            f"shared point {point_id(ladder.levels[-1], ladder.steps[-1])}"
+            if len(ladder.steps) > 1
+            else "no time study (one steps-per-cycle value): the time error is not estimated"
+        )
+        + f". Formal orders: mesh {MESH_ORDER:g}, time "
         f"{TIME_ORDERS[scene.numerics.time_scheme]:g} ({scene.numerics.time_scheme}). U: the value of "
         "the finest point is within +- U of the converged one (Roache's GCI band); combined "
         "U = U_mesh + U_time.",
