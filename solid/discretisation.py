@@ -49,6 +49,7 @@ __all__ = [
     "Discretisation",
     "FaceRule",
     "SerendipityConstraint",
+    "basis_family",
     "element_families",
     "face_rule",
     "face_shape_functions",
@@ -131,6 +132,15 @@ def element_families(element: str | Sequence[str], n_regions: int) -> tuple[str,
             f"element families {sorted(set(fams))} cannot share a mesh: only {' and '.join(MIXABLE)} mix"
         )
     return fams
+
+
+def basis_family(families: Sequence[str], element_region: np.ndarray) -> tuple[str, np.ndarray | None]:
+    """The basis family of a mesh whose regions have ``families`` (:func:`element_families`)
+    and, for a mix, which elements are serendipity ones ((M,) bool; None otherwise: a uniform
+    hexs2 mesh uses the native 20-node basis)."""
+    if len(set(families)) == 1:
+        return families[0], None
+    return "hex2", np.asarray([f == "hexs2" for f in families])[np.asarray(element_region)]
 
 
 class SerendipityConstraint:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .discretisation import Discretisation, SerendipityConstraint, element_families, match_faces
+from .discretisation import Discretisation, SerendipityConstraint, basis_family, element_families, match_faces
 from .geometry import hex_jacobians
 from .materials import (
     VOIGT_I,
@@ -307,12 +307,8 @@ class SolidModel(_Hyperelastic):
 
         self.families = element_families(element, nreg)
         #: the basis family (hex2 for a mix; its hexs2 elements are constrained)
-        self.element = element = self.families[0] if len(set(self.families)) == 1 else "hex2"
-        serendipity = (  # a uniform hexs2 mesh is native
-            np.asarray([f == "hexs2" for f in self.families])[self.element_region]
-            if element == "hex2"
-            else None
-        )
+        element, serendipity = basis_family(self.families, self.element_region)
+        self.element = element
         self.disc = disc = Discretisation(vertices, self.hexes, element, serendipity)
         self.constraint = disc.constraint
         self.points = disc.nodes

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .discretisation import QuadDiscretisation, element_families
+from .discretisation import QuadDiscretisation, basis_family, element_families
 from .materials import Material, cofactor3
 from .model import _VOIGT_OF, KernelResult, _Hyperelastic, mixed_regions
 
@@ -98,12 +98,7 @@ class SectionModel(_Hyperelastic):
             raise ValueError(f"{int(np.sum(area2 <= 0))} quads are not counter-clockwise")
         self.mean_dilatation = mixed_regions(self.materials, mean_dilatation)
         self.families = element_families(element, len(self.materials))
-        element = self.families[0] if len(set(self.families)) == 1 else "hex2"
-        serendipity = (  # a uniform hexs2 mesh is native
-            np.asarray([f == "hexs2" for f in self.families])[self.element_region]
-            if element == "hex2"
-            else None
-        )
+        element, serendipity = basis_family(self.families, self.element_region)
         disc = QuadDiscretisation(vertices, quads, element, serendipity)
         self.constraint = disc.constraint
         self.element, self.quads = element, quads
