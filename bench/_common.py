@@ -19,6 +19,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
+def element_overrides(spec: str) -> list[str]:
+    """Scene overrides of a bench's element entry: a family for tube and matrix, or
+    ``TUBE/MATRIX`` (e.g. ``hexs2/hex2``)."""
+    tube, _, matrix = spec.partition("/")
+    return [f"numerics.tube_element={tube}", f"numerics.matrix_element={matrix or tube}"]
+
+
 def to_float(v) -> float:
     try:
         return float(v)

@@ -26,7 +26,8 @@ import sys
 import time
 from pathlib import Path
 
-from _common import merge_json, print_table, write_csv
+import numpy as np
+from _common import element_overrides, merge_json, print_table, write_csv
 
 # bench/solid.py would shadow the solid package
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).parent.resolve()]
@@ -61,7 +62,7 @@ def section_values(scene, lv: mesh.MeshLevel) -> dict[str, float]:
     val = result.values
     return {
         # the 2D section's unknowns: x and y per node, less a mixed mesh's constrained nodes
-        "free_dofs": sec.model.ndof - len(set(sec.fixed.tolist()) | set(sec.model.constrained_dofs.tolist())),
+        "free_dofs": sec.model.ndof - len(np.union1d(sec.fixed, sec.model.constrained_dofs)),
         "stress": -val["force"] / (0.5 * scene.geometry.cell_width),
         "closure": val["closure"],
         "area_change": -(val["area"] - a0) / a0,
@@ -101,13 +102,10 @@ def main() -> None:
         "--reference", default="hex2", help="the element whose extrapolated limit every error is taken from"
     )
     args = ap.parse_args()
-    base = load_scene("cases/default.toml")
     factors = [int(x) for x in args.factors.split(",")]
     rows, summary = [], []
     for el in args.elements.split(","):
-        tube, matrix = (el.split("/") + [el])[:2]
-        n = dataclasses.replace(base.numerics, tube_element=tube, matrix_element=matrix)
-        scene = dataclasses.replace(base, numerics=n)
+        scene = load_scene("cases/default.toml", element_overrides(el))
         fam = []
         for r in factors:
             vals = section_values(scene, refined(mesh.LEVELS[args.level], r))

@@ -47,7 +47,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import merge_json, print_table, write_csv
+from _common import element_overrides, merge_json, print_table, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -212,20 +212,9 @@ def hex1_check(old: Case, new: Case) -> dict:
     }
 
 
-def _per_region(spec: str) -> str | list[str]:
-    """A family, or ``TUBE/MATRIX`` as the element families per region id."""
-    from orchestrator.models.solid_cell import MATRIX, TUBE
-
-    if "/" not in spec:
-        return spec
-    fams = ["", ""]
-    fams[TUBE], fams[MATRIX] = spec.split("/")
-    return fams
-
-
-def measure(level: str, elements: list[str], repeat: int, solid_old) -> tuple[list[dict], dict]:
+def measure(level: str, families: list[str], repeat: int, solid_old) -> tuple[list[dict], dict]:
     import solid
-    from orchestrator.models.solid_cell import materials
+    from orchestrator.models.solid_cell import elements, materials
     from orchestrator.problem.mesh import build_meshes
     from orchestrator.problem.scene import load_scene
 
@@ -238,7 +227,10 @@ def measure(level: str, elements: list[str], repeat: int, solid_old) -> tuple[li
         for m in materials(scene)
     ]
     cases = [Case("old hex1", solid_old, mesh, mats_old, None)]
-    cases += [Case(f"new {e}", solid, mesh, materials(scene), _per_region(e)) for e in elements]
+    cases += [
+        Case(f"new {e}", solid, mesh, materials(scene), elements(load_scene(SCENE, element_overrides(e))))
+        for e in families
+    ]
     for c in cases:
         c.run(record=False)
     for k in range(repeat):
