@@ -12,6 +12,8 @@ from __future__ import annotations
 import logging
 import os
 import time
+from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,6 +24,29 @@ __all__ = ["DofPattern", "LinearSolver", "pardiso_available"]
 
 log = logging.getLogger(__name__)
 
+
+def _name_mkl_rt() -> None:
+    """Point pypardiso at the mkl wheel's ``mkl_rt`` through ``PYPARDISO_MKL_RT``.
+
+    Without it pypardiso globs ``sys.prefix`` recursively for the library at import and again
+    for the first solver (1.5 s each here, in every process: a run, a sweep worker, a test);
+    the wheel's file list names it at once.
+    """
+    if "PYPARDISO_MKL_RT" in os.environ:
+        return
+    try:
+        files = metadata.files("mkl") or []
+    except metadata.PackageNotFoundError:
+        return
+    for f in files:
+        if f.name.startswith("libmkl_rt") or f.name.startswith("mkl_rt"):
+            path = Path(str(f.locate())).resolve()
+            if path.is_file():
+                os.environ["PYPARDISO_MKL_RT"] = str(path)
+                return
+
+
+_name_mkl_rt()
 try:  # pragma: no cover - import guard
     import pypardiso as _pypardiso
     from pypardiso.pardiso_wrapper import PyPardisoError as _PardisoError
@@ -52,8 +77,8 @@ def _pardiso_iparm(mtype: int) -> dict[int, int]:
 
 
 def _new_pardiso(mtype: int):
-    """A PyPardisoSolver; the mkl_rt path found by the first one is reused (pypardiso globs sys.prefix
-    for it on every construction otherwise, ~2 s)."""
+    """A PyPardisoSolver with our iparm; the mkl_rt path it found is kept for the next ones
+    (where :func:`_name_mkl_rt` found none)."""
     ps = _pypardiso.PyPardisoSolver(mtype=mtype)
     os.environ.setdefault("PYPARDISO_MKL_RT", ps.libmkl._name)
     for i, value in _pardiso_iparm(mtype).items():

@@ -203,6 +203,9 @@ class _Engine:
         self.lin = LinearSolver(symmetric=self.pattern.symmetric, backend=options.linear_solver)
         self._factor_tag: object = None  # identifies what the stored factor belongs to
         self._fd_matrix: sp.csr_matrix | None = None
+        # the last kernel call's (u, f_int, valid): a coupled run's next solve starts where the
+        # last one ended, under other loads, and needs the same internal forces first
+        self._last_forces: tuple[np.ndarray, np.ndarray, bool] | None = None
 
     @property
     def fixed(self) -> np.ndarray:
@@ -218,7 +221,14 @@ class _Engine:
         """``f_int - f_ext`` at ``u_eval`` and ``k_coef * (K_int + K_load)`` block data."""
         t0 = time.perf_counter()
         m = self.model
-        res = m.kernel(u_eval, tangent)
+        last = self._last_forces
+        if not tangent and last is not None and np.array_equal(last[0], u_eval):
+            f_int, valid, Ke = last[1], last[2], None
+        else:
+            res = m.kernel(u_eval, tangent)
+            f_int, valid, Ke = res.f_int, res.valid, res.Ke
+            self._last_forces = (u_eval.copy(), f_int, valid)
+            info.n_assemblies += 1
         x = m.points + u_eval.reshape(-1, 3)
         f_ext = np.zeros(m.ndof)
         blocks = []
@@ -227,8 +237,8 @@ class _Engine:
             f_ext += w * f
             blocks += [(fs, w * K) for fs, K in b]
         ff = fd = None
-        if tangent and res.valid:
-            ff, fd = self.pattern.element_scatter(res.Ke)
+        if tangent and valid:
+            ff, fd = self.pattern.element_scatter(Ke)
             for fs, K in blocks:
                 if self.pattern.symmetric:
                     K = 0.5 * (K + K.transpose(0, 2, 1))
@@ -239,9 +249,8 @@ class _Engine:
                 ff *= k_coef
                 fd *= k_coef
         info.t_assembly += time.perf_counter() - t0
-        info.n_assemblies += 1
-        scale = max(float(np.linalg.norm(res.f_int)), float(np.linalg.norm(f_ext)))
-        return res.f_int - f_ext, ff, fd, res.valid, scale
+        scale = max(float(np.linalg.norm(f_int)), float(np.linalg.norm(f_ext)))
+        return f_int - f_ext, ff, fd, valid, scale
 
     def _factorize(self, s: _Sys, tag: object, info: SolveInfo) -> None:
         t0, n0 = self.lin.t_factor, self.lin.n_factor
@@ -276,6 +285,9 @@ class _Engine:
             info.iterations.append(0)
             return False, u0
         step = np.inf
+        # A fresh tangent is assembled when the next iteration needs it, not when it is found
+        # wanting: a solve that converges first never uses it (nor does the next solve).
+        fresh = False
         for it in range(o.max_iterations + 1):
             dD = uD - u[fixed]
             res = float(np.linalg.norm(s.r[free]))
@@ -286,8 +298,9 @@ class _Engine:
                 return True, u
             if it == o.max_iterations or not np.isfinite(res):
                 break
-            if s.ff is None and not (modified and self.lin.factorized and self._factor_tag == tag):
+            if s.ff is None and (fresh or not (modified and self.lin.factorized and self._factor_tag == tag)):
                 s = system(u, True)
+                fresh = False
             moved_from_fresh = s.ff is not None and bool(np.any(dD))
             if s.ff is not None:
                 self._factorize(s, tag, info)
@@ -329,13 +342,13 @@ class _Engine:
             if modified and moved_from_fresh:
                 # The tangent at the start served the prescribed step; one at its end serves
                 # the rest of the solve (and the later ones under the same tag) much better.
-                s = system(u, True)
+                fresh = True
             # The step that moves the prescribed dofs changes the problem, so its residual says
             # nothing about the stale tangent: judge the contraction from the next step on.
             elif modified and s.ff is None and res > 0 and not np.any(dD):
                 rt = float(np.linalg.norm(s.r[free]))
                 if rt > o.refactor_ratio * res:
-                    s = system(u, True)  # poor contraction: fresh tangent next iteration
+                    fresh = True  # poor contraction
         info.iterations.append(len(hist) - 1)
         return False, u0
 

@@ -184,6 +184,57 @@ def test_a_guess_under_other_loads_reaches_the_same_equilibrium_in_fewer_iterati
     assert np.abs(warm.v - warm.u / dt).max() <= 1e-12 * np.abs(warm.v).max()
 
 
+def _counting_kernel(model, monkeypatch) -> list[bool]:
+    """Record the ``tangent`` flag of every call of ``model.kernel``."""
+    calls: list[bool] = []
+    kernel = model.kernel
+
+    def counted(u, tangent=True):
+        calls.append(tangent)
+        return kernel(u, tangent)
+
+    monkeypatch.setattr(model, "kernel", counted)
+    return calls
+
+
+def test_the_next_coupling_solve_starts_from_the_last_internal_forces(monkeypatch):
+    """The second of two coupling iterations (same step, loads 1 % larger, started from the first's
+    answer) does not evaluate the internal forces at its start again: the last solve's are the same
+    numbers. Its answer is bitwise that of a solver that recomputes them."""
+    model, fixed, values, loads = _pressed_cube()
+    opts = NewtonOptions(modified=True)
+    s0 = SolidState.zeros(model.n_nodes)
+    solver = StaticSolver(model, fixed, opts)
+    first, _ = solver.solve(s0, values, loads(0.5e6), t=1e-3, factor_tag="step")
+    calls = _counting_kernel(model, monkeypatch)
+    second, info = solver.solve(s0, values, loads(0.505e6), t=1e-3, factor_tag="step", guess=first.u)
+    assert info.converged and info.n_factorizations == 0
+    assert (
+        info.n_assemblies == len(calls) == info.total_iterations
+    )  # one per Newton update, none at the start
+    fresh = StaticSolver(model, fixed, opts)
+    fresh.solve(s0, values, loads(0.5e6), t=1e-3, factor_tag="step")
+    fresh.engine._last_forces = None  # forget them: evaluate at the start
+    again, _ = fresh.solve(s0, values, loads(0.505e6), t=1e-3, factor_tag="step", guess=first.u)
+    np.testing.assert_array_equal(second.u, again.u)
+
+
+def test_a_solve_done_after_its_prescribed_step_assembles_no_second_tangent(monkeypatch):
+    """Confined compression (homogeneous, so one Newton update solves it): the tangent at the end of
+    the prescribed step would serve further iterations, but there are none, so none is assembled
+    (one tangent in all, at the start)."""
+    P, H = box_mesh(L, L, L, 2, 2, 2)
+    model = SolidModel(P, H, np.zeros(len(H), int), [NeoHookean(G, 0.45)])
+    fixed = np.concatenate([face_dofs(P, ax, v) for ax in range(3) for v in (0.0, L)])
+    top = np.isin(fixed, face_dofs(P, 1, L))
+    calls = _counting_kernel(model, monkeypatch)
+    _, info = StaticSolver(model, fixed, NewtonOptions(modified=True)).solve(
+        SolidState.zeros(model.n_nodes), np.where(top, -0.01 * L, 0.0)
+    )
+    assert info.converged and info.total_iterations == 1
+    assert calls.count(True) == 1 and info.n_factorizations == 1
+
+
 def test_a_guess_newton_cannot_start_from_falls_back_to_the_start_state():
     """A guess that inverts elements (the kernel refuses it): the solve starts over from the state and
     gives the plain solve's answer (1e-9 of max |u|; measured: identical)."""
