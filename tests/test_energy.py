@@ -12,7 +12,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
-from orchestrator.outputs.energy import cycle_energy, steady_cycle
+from orchestrator.outputs.energy import cycle_change, cycle_energy, steady_cycle
 
 OMEGA = 2 * math.pi * 10.0
 T = 2 * math.pi / OMEGA
@@ -109,3 +109,52 @@ def test_steady_cycle_is_the_last_full_period():
     assert t[cyc][0] == pytest.approx(t[-1] - T) and len(t[cyc]) == 37
     with pytest.raises(ValueError, match="less than one period"):
         steady_cycle(t[:20], T)
+
+
+def test_a_periodic_history_has_no_cycle_change():
+    """A steady viscoelastic loop: every full period gives the same Sigma, so the change
+    from the cycle a quarter period earlier is round-off (1e-12; measured 2e-16)."""
+    assert cycle_change(*sampled(standard_linear_solid, 36), T) < 1e-12
+
+
+def test_the_cycle_change_falls_with_the_start_up_transient():
+    """The steady loop plus a transient c exp(-t/tau) (tau = T/2, c 1 % of the peak stress):
+    Sigma's change from the cycle a quarter period earlier falls by exp(-T/tau) = e^-2 per
+    period (within 1 %: the energy put in is not linear in the transient; measured 0.07-0.6 %
+    over 1.25 / 2.25 / 3.25 and 1.5 / 2.5 cycles), and is nan below 1.25 cycles (no earlier
+    full cycle)."""
+    tau, c = T / 2, 0.01 * 0.5 * abs(EPS0) * 3e6
+
+    def stress(t):
+        return standard_linear_solid(t) + c * np.exp(-t / tau)
+
+    for cycles in ((1.25, 2.25, 3.25), (1.5, 2.5)):
+        changes = [cycle_change(*sampled(stress, 36, n), T) for n in cycles]
+        for earlier, later in zip(changes[:-1], changes[1:]):
+            assert later / earlier == pytest.approx(math.exp(-2.0), rel=0.01)
+    assert math.isnan(cycle_change(*sampled(stress, 36, 1.2), T))
+
+
+def test_a_run_whose_start_up_transient_has_not_died_out_says_so(caplog):
+    """summary.json's ``efficiency_cycle_change``: round-off for the steady loop, and above
+    ``CYCLE_CHANGE_WARNING`` (with a warning naming numerics.cycles) for the loop with a
+    transient of a tenth of the peak stress decaying over half a period (measured 1.8e-2)."""
+    from orchestrator.outputs.energy import CYCLE_CHANGE_WARNING
+    from orchestrator.outputs.summary import cycle_figures
+    from orchestrator.problem.scene import Scene
+
+    scene = Scene()
+    assert scene.period == pytest.approx(T)
+    tau, c = T / 2, 0.1 * 0.5 * abs(EPS0) * 3e6
+
+    def history(stress_fn):
+        t, e, s = sampled(stress_fn, 36)
+        return {"t": t, "strain": e, "stress_avg": s}
+
+    with caplog.at_level("WARNING"):
+        steady = cycle_figures(scene, history(standard_linear_solid))
+    assert steady["efficiency_cycle_change"] < 1e-12 and not caplog.records
+    with caplog.at_level("WARNING"):
+        late = cycle_figures(scene, history(lambda t: standard_linear_solid(t) + c * np.exp(-t / tau)))
+    assert late["efficiency_cycle_change"] > CYCLE_CHANGE_WARNING
+    assert "transient has not died out" in caplog.text and "numerics.cycles" in caplog.text

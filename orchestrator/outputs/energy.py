@@ -19,6 +19,26 @@ Over the steady cycle (the last full period of the history):
   (none is returned).
 
 Both sums converge to their integrals at second order in the time step.
+
+A run starts from rest, so its first cycles carry a start-up transient. In the periodic
+state every full period gives the same loop, so the change of Sigma between the last full
+cycle and the full cycle a quarter period earlier (:func:`cycle_change`) shows what is left
+of it. Measured on the slice model (A/H -0.0125 at omega 20 pi rad/s, -0.005 at 100 pi;
+error: the 1.5-cycle Sigma against the last cycle of 2.5), change and error at 1.5 cycles:
+
+============================  ===========  ===========
+omega*mu                       change       error
+============================  ===========  ===========
+10 pi Pa                       1.3e-9       4e-15
+90 pi Pa (the default point)   3.3e-7       2e-11
+200 pi Pa (omega 20 / 100 pi)  3.5e-6/1e-6  1.8e-7/4e-9
+500 pi Pa                      2.3e-4       9.2e-5
+1000 pi Pa                     4.4e-3       6.1e-3
+============================  ===========  ===========
+
+So the change is an upper estimate where the transient decays fast, and of the error's size
+where it does not (1000 pi Pa, near closure). The 3D default run: 1.1e-6 (coarse), 2.3e-6
+(medium).
 """
 
 from __future__ import annotations
@@ -83,3 +103,36 @@ def cycle_energy(t: np.ndarray, strain: np.ndarray, stress: np.ndarray, period: 
     efficiency = dissipated / energy_in if energy_in > 0.0 else float("nan")
     tt = np.asarray(t)[cyc]
     return CycleEnergy(dissipated, energy_in, efficiency, float(tt[0]), float(tt[-1]))
+
+
+#: A change of Sigma from the cycle a quarter period earlier above this share says that the
+#: start-up transient has not died out (``numerics.cycles`` too small for the scene).
+CYCLE_CHANGE_WARNING = 1e-3
+
+
+def cycle_change(t: np.ndarray, strain: np.ndarray, stress: np.ndarray, period: float) -> float:
+    """Relative change of the efficiency between the last full cycle and the full cycle that
+    ends a quarter period (rounded to whole samples, at least one) earlier.
+
+    Parameters
+    ----------
+    t : (n,) s, increasing, uniformly sampled with a whole number of samples per period.
+    strain, stress : as in :func:`cycle_energy`.
+    period : load period (s).
+
+    Returns
+    -------
+    float
+        ``|Sigma_last / Sigma_earlier - 1|``; nan if the history is shorter than 1.25 periods.
+    """
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2:
+        return float("nan")
+    dt = float(t[1] - t[0])
+    shift = max(1, round(0.25 * period / dt))
+    n = len(t) - shift
+    if t[n - 1] - t[0] < period * (1 - 1e-9):
+        return float("nan")
+    last = cycle_energy(t, strain, stress, period).efficiency
+    earlier = cycle_energy(t[:n], np.asarray(strain)[:n], np.asarray(stress)[:n], period).efficiency
+    return abs(last / earlier - 1.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -10,9 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.outputs.energy import cycle_energy, steady_cycle
+from orchestrator.outputs.energy import CYCLE_CHANGE_WARNING, cycle_change, cycle_energy, steady_cycle
 from orchestrator.outputs.layout import HYSTERESIS_FILE, SUMMARY_FILE
 from orchestrator.problem.scene import Scene
+
+log = logging.getLogger(__name__)
 
 
 def _finite_max(values: np.ndarray) -> float:
@@ -34,7 +37,15 @@ def cycle_figures(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, Any]:
         "energy_input": ce.energy_input,
         "energy_units": "J/m^3 of cell volume",
         "steady_cycle": [ce.t_start, ce.t_end],
+        # what is left of the start-up transient (nan below 1.25 cycles)
+        "efficiency_cycle_change": cycle_change(h["t"], h["strain"], h["stress_avg"], scene.period),
     }
+    if out["efficiency_cycle_change"] > CYCLE_CHANGE_WARNING:
+        log.warning(
+            "Sigma moved by %.2g from the cycle a quarter period earlier: the start-up "
+            "transient has not died out (more numerics.cycles)",
+            out["efficiency_cycle_change"],
+        )
     if "fluid_work" in h:
         # Over the cycle the boundary work goes into the fluid or into stored energy.
         volume = scene.model_volume

@@ -198,6 +198,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             f"Sigma = {s['efficiency']:.4f}  (energy dissipated {s['energy_dissipated']:.4g} "
             f"J/m^3 of {s['energy_input']:.4g} J/m^3 put in)"
         )
+        change = s.get("efficiency_cycle_change", float("nan"))
+        if change == change:  # not nan
+            print(
+                f"start-up transient: Sigma {change:.1e} (relative) from the cycle a quarter period earlier"
+            )
         print(f"hysteresis loop: {out / 'hysteresis.png'}")
     else:
         print(f"no efficiency: {s.get('note', 'no full cycle')}")
