@@ -25,6 +25,7 @@ from orchestrator.workflows.report import (
     SIGMA_TOLERANCE,
     build_report,
     compare_sigma_curves,
+    format_report,
     relative_rms_difference,
     write_report,
 )
@@ -92,6 +93,7 @@ def make_sweep(root, specs: list[Spec], record: bool = True):
                 "efficiency": eff,
                 "steps": scene.n_steps,
                 "wall_time_s": 1.0,
+                **spec.extra,
             }
         )
     columns = ["id", *keys, *RESULT_TAIL]
@@ -451,3 +453,20 @@ def test_a_maximum_at_the_last_run_before_closure_is_at_closure():
     assert curve_maximum([1.0, 2.0, 3.0], [0.1, 0.2, 0.3], closed=[4.0])["where"] == "at closure"
     assert curve_maximum([1.0, 2.0, 3.0], [0.3, 0.2, 0.1], closed=[])["where"] == "at the smallest omega*mu"
     assert curve_maximum([1.0, 2.0], [math.nan, math.nan], closed=[]) is None
+
+
+def test_the_report_names_points_whose_start_up_transient_has_not_died_out(tmp_path):
+    """Each point's Sigma change from the cycle a quarter period earlier (results.csv, from its
+    summary.json) is a column of report.md; a point above CYCLE_CHANGE_WARNING is named under
+    the table with the remedy, one below it is not."""
+    from orchestrator.outputs.energy import CYCLE_CHANGE_WARNING
+
+    specs = [
+        Spec({"omega_mu": "90 pi Pa"}, extra={"efficiency_cycle_change": 3.3e-7}),
+        Spec({"omega_mu": "1000 pi Pa"}, extra={"efficiency_cycle_change": 10 * CYCLE_CHANGE_WARNING}),
+    ]
+    report = build_report(make_sweep(tmp_path / "sw", specs), plots=False)
+    assert [p["efficiency_cycle_change"] for p in report["points"]] == [3.3e-7, 1e-2]
+    text = format_report(report)
+    assert "| 3.3e-07 |" in text and "| 1.0e-02 |" in text
+    assert "above 0.001 at 1 point(s) (p0001)" in text and "numerics.cycles" in text

@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.outputs.energy import steady_cycle
+from orchestrator.outputs.energy import CYCLE_CHANGE_WARNING, steady_cycle
 from orchestrator.outputs.history import read_history
 from orchestrator.outputs.json_values import json_safe
 from orchestrator.outputs.layout import HISTORY_FILE
@@ -100,6 +100,8 @@ class ReportPoint:
     efficiency: float
     scene: Scene
     values: dict[str, Any]
+    #: Sigma's change from the cycle a quarter period earlier (nan if not recorded)
+    cycle_change: float = math.nan
 
     @property
     def omega(self) -> float:
@@ -208,6 +210,7 @@ def load_points(out: str | Path) -> list[ReportPoint]:
             _float(row.get("efficiency")),
             scenes[pid],
             _flat(scenes[pid]),
+            _float(row.get("efficiency_cycle_change")),
         )
         for pid, row in rows.items()
         if pid in scenes
@@ -741,6 +744,7 @@ def _point_entry(p: ReportPoint) -> dict[str, Any]:
         "tube_E": p.scene.tube.E,
         "matrix_G": p.scene.matrix.G,
         "efficiency": p.efficiency,
+        "efficiency_cycle_change": p.cycle_change,
     }
 
 
@@ -811,18 +815,30 @@ def format_report(report: Mapping[str, Any]) -> str:
         "",
         "Points: " + ", ".join(f"{n} {s}" for s, n in report["counts"].items()),
         "",
-        "| id | status | omega/pi (rad/s) | mu (Pa s) | omega*mu/pi (Pa) | A/H | Sigma | reason |",
-        "|---|---|---|---|---|---|---|---|",
+        "| id | status | omega/pi (rad/s) | mu (Pa s) | omega*mu/pi (Pa) | A/H | Sigma | Sigma's cycle change | reason |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
+    late = []
     for p in report["points"]:
         sigma = "-" if not math.isfinite(p["efficiency"]) else f"{p['efficiency']:.4f}"
         if p["status"] != FINISHED and sigma != "-":
             sigma = f"({sigma}, partial)"
+        change = p.get("efficiency_cycle_change", math.nan)
+        if change > CYCLE_CHANGE_WARNING:
+            late.append(p["id"])
         lines.append(
             f"| {p['id']} | {p['status']} | {p['omega'] / math.pi:.6g} | {p['mu']:.6g} | "
             f"{p['omega_mu'] / math.pi:.6g} | {p['amplitude_ratio']:.6g} | {sigma} | "
-            f"{p['reason'][:80]} |"
+            f"{'-' if not math.isfinite(change) else f'{change:.1e}'} | {p['reason'][:80]} |"
         )
+    if late:
+        lines += [
+            "",
+            f"Sigma's cycle change (from the full cycle a quarter period earlier) is above "
+            f"{CYCLE_CHANGE_WARNING:g} at {len(late)} point(s) ({', '.join(late[:10])}"
+            f"{', ...' if len(late) > 10 else ''}): their start-up transient has not died out; "
+            "run them with more numerics.cycles.",
+        ]
     e6 = report["eq6"]
     lines += [
         "",

@@ -109,6 +109,7 @@ SWEEP_RECORD = "sweep.json"
 #: Figures taken from each point's summary.json (nan when a run has none, e.g. < 1 cycle).
 FIGURES = (
     "efficiency",
+    "efficiency_cycle_change",
     "energy_dissipated",
     "energy_input",
     "max_p_center",
