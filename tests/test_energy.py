@@ -113,14 +113,14 @@ def test_steady_cycle_is_the_last_full_period():
 
 def test_a_periodic_history_has_no_cycle_change():
     """A steady viscoelastic loop: every full period gives the same Sigma, so the change
-    from the cycle a quarter period earlier is round-off (1e-12; measured 2e-16)."""
+    from the cycle a quarter period earlier is round-off (1e-12; measured 0)."""
     assert cycle_change(*sampled(standard_linear_solid, 36), T) < 1e-12
 
 
 def test_the_cycle_change_falls_with_the_start_up_transient():
     """The steady loop plus a transient c exp(-t/tau) (tau = T/2, c 1 % of the peak stress):
     Sigma's change from the cycle a quarter period earlier falls by exp(-T/tau) = e^-2 per
-    period (within 1 %: the energy put in is not linear in the transient; measured 0.07-0.6 %
+    period (within 1 %: the energy put in is not linear in the transient; measured 0.06-0.5 %
     over 1.25 / 2.25 / 3.25 and 1.5 / 2.5 cycles), and is nan below 1.25 cycles (no earlier
     full cycle)."""
     tau, c = T / 2, 0.01 * 0.5 * abs(EPS0) * 3e6
@@ -138,7 +138,7 @@ def test_the_cycle_change_falls_with_the_start_up_transient():
 def test_a_run_whose_start_up_transient_has_not_died_out_says_so(caplog):
     """summary.json's ``efficiency_cycle_change``: round-off for the steady loop, and above
     ``CYCLE_CHANGE_WARNING`` (with a warning naming numerics.cycles) for the loop with a
-    transient of a tenth of the peak stress decaying over half a period (measured 1.8e-2)."""
+    transient of a tenth of the peak stress decaying over half a period (measured 1.3e-2)."""
     from orchestrator.outputs.energy import CYCLE_CHANGE_WARNING
     from orchestrator.outputs.summary import cycle_figures
     from orchestrator.problem.scene import Scene

@@ -192,7 +192,7 @@ def test_slice_run_outputs_like_macfsi_run(draft_run):
     assert (out / "summary.json").exists() and (out / "hysteresis.png").exists()
     assert result.summary["status"] == "finished" and result.summary["model"] == "slice"
     assert 0.0 < result.summary["efficiency"] < 1.0
-    # the start-up transient is gone by the steady cycle (measured 1.5e-5 at 24 steps per cycle)
+    # the start-up transient is gone by the steady cycle (measured 9.6e-6 at 24 steps per cycle)
     assert result.summary["efficiency_cycle_change"] < 1e-4
 
 

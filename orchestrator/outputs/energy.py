@@ -22,22 +22,24 @@ Both sums converge to their integrals at second order in the time step.
 
 A run starts from rest, so its first cycles carry a start-up transient. In the periodic
 state every full period gives the same loop, so the change of Sigma between the last full
-cycle and the full cycle a quarter period earlier (:func:`cycle_change`) shows what is left
-of it. Measured on the slice model (A/H -0.0125 at omega 20 pi rad/s, -0.005 at 100 pi;
-error: the 1.5-cycle Sigma against the last cycle of 2.5), change and error at 1.5 cycles:
+cycle and the full cycle a quarter period earlier (:func:`cycle_change`; Sigma is itself a
+share of the energy put in, so the change is taken as it is, not relative to Sigma, which
+would make a near-elastic run's round-off look large) shows what is left of it. Measured on
+the slice model (A/H -0.0125 at omega 20 pi rad/s, -0.005 at 100 pi; error: the 1.5-cycle
+Sigma against the last cycle of 2.5), change and error at 1.5 cycles:
 
 ============================  ===========  ===========
 omega*mu                       change       error
 ============================  ===========  ===========
-10 pi Pa                       1.3e-9       4e-15
-90 pi Pa (the default point)   3.3e-7       2e-11
-200 pi Pa (omega 20 / 100 pi)  3.5e-6/1e-6  1.8e-7/4e-9
-500 pi Pa                      2.3e-4       9.2e-5
-1000 pi Pa                     4.4e-3       6.1e-3
+10 pi Pa                       1.3e-10      4e-16
+90 pi Pa (the default point)   2.1e-7       1.2e-11
+200 pi Pa (omega 20 / 100 pi)  3.0e-6/8e-7  1.5e-7/3e-9
+500 pi Pa                      2.1e-4       8.3e-5
+1000 pi Pa                     3.9e-3       5.4e-3
 ============================  ===========  ===========
 
 So the change is an upper estimate where the transient decays fast, and of the error's size
-where it does not (1000 pi Pa, near closure). The 3D default run: 1.1e-6 (coarse), 2.3e-6
+where it does not (1000 pi Pa, near closure). The 3D default run: 6.8e-7 (coarse), 1.5e-6
 (medium).
 """
 
@@ -105,14 +107,15 @@ def cycle_energy(t: np.ndarray, strain: np.ndarray, stress: np.ndarray, period: 
     return CycleEnergy(dissipated, energy_in, efficiency, float(tt[0]), float(tt[-1]))
 
 
-#: A change of Sigma from the cycle a quarter period earlier above this share says that the
-#: start-up transient has not died out (``numerics.cycles`` too small for the scene).
+#: A change of Sigma from the cycle a quarter period earlier above this (a tenth of a per cent
+#: of the energy put in) says that the start-up transient has not died out
+#: (``numerics.cycles`` too small for the scene).
 CYCLE_CHANGE_WARNING = 1e-3
 
 
 def cycle_change(t: np.ndarray, strain: np.ndarray, stress: np.ndarray, period: float) -> float:
-    """Relative change of the efficiency between the last full cycle and the full cycle that
-    ends a quarter period (rounded to whole samples, at least one) earlier.
+    """Change of the efficiency between the last full cycle and the full cycle that ends a
+    quarter period (rounded to whole samples, at least one) earlier.
 
     Parameters
     ----------
@@ -123,7 +126,7 @@ def cycle_change(t: np.ndarray, strain: np.ndarray, stress: np.ndarray, period: 
     Returns
     -------
     float
-        ``|Sigma_last / Sigma_earlier - 1|``; nan if the history is shorter than 1.25 periods.
+        ``|Sigma_last - Sigma_earlier|``; nan if the history is shorter than 1.25 periods.
     """
     t = np.asarray(t, dtype=float)
     if len(t) < 2:
@@ -135,4 +138,4 @@ def cycle_change(t: np.ndarray, strain: np.ndarray, stress: np.ndarray, period: 
         return float("nan")
     last = cycle_energy(t, strain, stress, period).efficiency
     earlier = cycle_energy(t[:n], np.asarray(strain)[:n], np.asarray(stress)[:n], period).efficiency
-    return abs(last / earlier - 1.0)
+    return abs(last - earlier)

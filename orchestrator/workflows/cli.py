@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import sys
 import tempfile
@@ -199,10 +200,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             f"J/m^3 of {s['energy_input']:.4g} J/m^3 put in)"
         )
         change = s.get("efficiency_cycle_change", float("nan"))
-        if change == change:  # not nan
-            print(
-                f"start-up transient: Sigma {change:.1e} (relative) from the cycle a quarter period earlier"
-            )
+        if math.isfinite(change):
+            print(f"start-up transient: Sigma moved by {change:.1e} from the cycle a quarter period earlier")
         print(f"hysteresis loop: {out / 'hysteresis.png'}")
     else:
         print(f"no efficiency: {s.get('note', 'no full cycle')}")
