@@ -18,6 +18,7 @@ from orchestrator.problem.mesh import LEVELS
 from orchestrator.problem.scene import load_scene
 from orchestrator.workflows.cli import main
 from orchestrator.workflows.converge import (
+    MESH_ORDER,
     build_ladder,
     mesh_size,
     outside_family,
@@ -43,6 +44,18 @@ def test_the_mesh_sizes_of_the_family_are_in_ratio_one_half_and_one_third():
     assert outside_family(["coarse", "medium", "fine"]) == []
     assert outside_family(["draft", "coarse", "medium"]) == ["draft"]
     assert outside_family(["draft", "coarse"]) == ["draft"]
+
+
+def test_the_formal_mesh_order_is_that_of_the_slots_re_entrant_corners():
+    """An energy-like figure converges like h^(2 lambda) near a re-entrant corner, lambda the
+    first root of Williams' symmetric eigen-equation sin(lambda a) = -lambda sin(a) of an
+    elastic wedge of angle a = 3 pi / 2 (the solid around the slot's square corners)."""
+    from scipy.optimize import brentq
+
+    a = 1.5 * math.pi
+    lam = brentq(lambda x: math.sin(x * a) + x * math.sin(a), 0.3, 0.9)
+    assert lam == pytest.approx(0.5444837, abs=1e-7)
+    assert MESH_ORDER == pytest.approx(2 * lam, abs=0.005)  # stated to two decimals
 
 
 def test_the_default_ladder_shares_its_finest_point_and_runs_the_longest_first():
@@ -132,8 +145,8 @@ def test_the_slice_ladder_writes_its_report(slice_ladder):
 
 def test_the_reported_orders_are_those_of_the_runs_summaries(slice_ladder):
     """Time (dt ratio 2): p = log2((f6 - f12) / (f12 - f24)) where the differences share a
-    sign, else none. Mesh (draft, coarse: not one family): Fs = 3 with the formal order 2 on
-    r = (5208 / 816)^(1/3) (cells of coarse / draft), U = 3 |f_coarse - f_draft| / (r^2 - 1).
+    sign, else none. Mesh (draft, coarse: not one family): Fs = 3 with the formal order p on
+    r = (5208 / 816)^(1/3) (cells of coarse / draft), U = 3 |f_coarse - f_draft| / (r^p - 1).
     Combined: U_mesh + U_time around the shared coarse-24 value."""
     out = slice_ladder
     report = json.loads((out / "report.json").read_text())
@@ -153,7 +166,9 @@ def test_the_reported_orders_are_those_of_the_runs_summaries(slice_ladder):
         mesh = q["mesh"]
         assert mesh["status"] == "not_systematic" and mesh["values"] == [fine, draft], key
         assert mesh["ratios"][0] == pytest.approx(r, rel=1e-12)
-        assert mesh["uncertainty"] == pytest.approx(3 * abs(fine - draft) / (r**2 - 1), rel=1e-12), key
+        assert mesh["uncertainty"] == pytest.approx(3 * abs(fine - draft) / (r**MESH_ORDER - 1), rel=1e-12), (
+            key
+        )
         combined = q["combined"]
         assert combined["value"] == fine
         assert combined["uncertainty"] == pytest.approx(

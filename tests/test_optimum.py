@@ -143,14 +143,14 @@ F0_3D, C_MESH, SLICE_OFFSET = 0.60, 0.04, 0.01
 
 
 def fake_sigma(scene) -> float:
-    """Sigma of a fake model: a maximum at omega*mu = X0; the 3D model f0 - C (h / h_coarse)^2
-    (exactly second order in the mesh size), the slice model 0.01 above f0 on any level."""
+    """Sigma of a fake model: a maximum at omega*mu = X0; the 3D model f0 - C (h / h_coarse)^p
+    (exactly of converge's formal mesh order p), the slice model 0.01 above f0 on any level."""
     x = scene.fluid.mu * scene.loading.omega
     f0 = F0_3D - 0.02 * math.log(x / X0) ** 2
     if scene.numerics.fidelity == "slice":
         return f0 + SLICE_OFFSET
     h = mesh_size(scene, scene.numerics.mesh) / mesh_size(scene, "coarse")
-    return f0 - C_MESH * h**2
+    return f0 - C_MESH * h**MESH_ORDER
 
 
 def fake_summary(scene) -> dict:
@@ -207,8 +207,8 @@ def ladder_values(report, levels):
 
 def test_two_levels_give_the_fallback_band_of_fs_3_with_the_formal_order(tmp_path, fake_runs):
     """A medium scene: the ladder is coarse, medium (the default), r = h_coarse / h_medium = 2,
-    so converge's two-level rule gives U = 3 |f1 - f2| / (2^2 - 1) and f_ext = f1 + (f1 - f2) / 3
-    (= f0 for the fake: it is exactly second order). The middle confirmation point is the
+    so converge's two-level rule gives U = 3 |f1 - f2| / (2^p - 1) and f_ext = f1 + (f1 - f2) /
+    (2^p - 1) (= f0 for the fake: it is exactly of the formal order p). The middle confirmation point is the
     ladder's medium run: only the two neighbours run apart."""
     report = confirm_study(tmp_path / "o", "--set", "numerics.mesh=medium")
     err = report["confirm_3d_error"]
@@ -217,16 +217,16 @@ def test_two_levels_give_the_fallback_band_of_fs_3_with_the_formal_order(tmp_pat
     assert err["levels"] == ["coarse", "medium"] and err["steps_per_cycle"] == 12
     assert err["sigma_3d_per_level"] == pytest.approx({"medium": f1, "coarse": f2}, rel=1e-12)
     assert err["status"] == "two_levels" and err["rule"].startswith("two_levels: two levels only: Fs = 3")
-    assert err["observed_order"] is None and err["order_used"] == 2.0 and err["safety_factor"] == 3.0
-    u = 3 * abs(f1 - f2) / (2**2 - 1)
+    assert err["observed_order"] is None and err["order_used"] == MESH_ORDER and err["safety_factor"] == 3.0
+    u = 3 * abs(f1 - f2) / (2**MESH_ORDER - 1)
     assert err["uncertainty"] == pytest.approx(u, rel=1e-9)
-    assert err["extrapolated"] == pytest.approx(f1 + (f1 - f2) / 3, rel=1e-9)
+    assert err["extrapolated"] == pytest.approx(f1 + (f1 - f2) / (2**MESH_ORDER - 1), rel=1e-9)
     assert err["band"] == pytest.approx([f1 - u, f1 + u], rel=1e-9)
     ref = estimate([f1, f2], sizes, MESH_ORDER)  # converge's estimator on the same numbers
     assert (err["uncertainty"], err["extrapolated"]) == pytest.approx(
         (ref.uncertainty, ref.extrapolated), rel=1e-12
     )
-    # the slice optimum: 0.01 + C/4 = 0.02 above the medium 3D value, inside U = 3C/4 = 0.03
+    # the slice optimum: 0.01 + C 2^-p = 0.029 above the medium 3D value, inside U = 3 C 2^-p = 0.056
     assert err["reference_model"] == "slice" and err["reference_sigma"] == report["sigma"]
     assert err["difference"] == pytest.approx(report["sigma"] - f1, rel=1e-9)
     assert err["difference_from_extrapolated"] == pytest.approx(
@@ -244,18 +244,18 @@ def test_two_levels_give_the_fallback_band_of_fs_3_with_the_formal_order(tmp_pat
 
 
 def test_three_levels_in_the_asymptotic_range_give_fs_1_25_with_the_observed_order(tmp_path, fake_runs):
-    """coarse, medium, fine (r21 = h_medium / h_fine = 1.5, r32 = 2): the fake is exactly
-    second order, so the observed order is 2 (inside converge's band), U = 1.25 |f1 - f2| /
-    (1.5^2 - 1) and f_ext = f0. The slice optimum, 0.01 + C/9 above the fine value, lies
-    outside U = 5C/36. The scene is on draft, which the ladder lacks: the middle point runs
+    """coarse, medium, fine (r21 = h_medium / h_fine = 1.5, r32 = 2): the fake is exactly of
+    the formal order p, so the observed order is p (inside converge's band), U = 1.25 |f1 - f2| /
+    (1.5^p - 1) and f_ext = f0. The slice optimum, 0.01 + C 3^-p = 0.022 above the fine value,
+    lies outside U = 0.015. The scene is on draft, which the ladder lacks: the middle point runs
     apart, with the neighbours. A rerun runs no ladder point again and reports the same."""
     out = tmp_path / "o"
     report = confirm_study(out, "--confirm-levels", "coarse,medium,fine")
     err = report["confirm_3d_error"]
     (f1, f2, f3), sizes = ladder_values(report, ["coarse", "medium", "fine"])
     assert err["status"] == "asymptotic" and err["finest_level"] == "fine"
-    assert err["observed_order"] == pytest.approx(2.0, rel=1e-9) and err["safety_factor"] == 1.25
-    u = 1.25 * abs(f1 - f2) / (1.5**2 - 1)
+    assert err["observed_order"] == pytest.approx(MESH_ORDER, rel=1e-9) and err["safety_factor"] == 1.25
+    u = 1.25 * abs(f1 - f2) / (1.5**MESH_ORDER - 1)
     assert err["uncertainty"] == pytest.approx(u, rel=1e-9)
     assert err["band"] == pytest.approx([f1 - u, f1 + u], rel=1e-9)
     ref = estimate([f1, f2, f3], sizes, MESH_ORDER)

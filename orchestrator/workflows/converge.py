@@ -14,10 +14,14 @@ Sizes
     refinement family coarse / medium / fine it is 1 / 2 / 3 times smaller, as every cell
     count is. Time: ``dt = period / steps_per_cycle`` (s).
 Formal orders (the fallbacks' orders and the centre of the asymptotic band)
-    Mesh :data:`MESH_ORDER` = 2: central-difference finite volumes in the fluid, the
-    energy of trilinear solids and the slice model's bilinear duct flow are second
-    order (quadratic solids converge faster; the slowest part governs). Time
-    :data:`TIME_ORDERS` of ``numerics.time_scheme``: 1 for ``euler``, 2 for ``bdf2``.
+    Mesh :data:`MESH_ORDER` = 1.09, ``2 lambda`` with ``lambda = 0.5445`` Williams' first
+    eigenvalue of an elastic wedge of angle 3 pi / 2: the slot's square corners are
+    re-entrant in the solid, and an energy-like figure (Sigma, a reaction force, a
+    displacement functional) converges like ``h^(2 lambda)`` under a refinement that keeps
+    the grading, whatever the element's order. The fluid's finite volumes (second order)
+    converge faster; the slowest part governs. Measured: the dry cell's stress, area and
+    closure at orders 1.06-1.22 (``bench/dry_section.py``), the slice model's Sigma at 0.95.
+    Time :data:`TIME_ORDERS` of ``numerics.time_scheme``: 1 for ``euler``, 2 for ``bdf2``.
 Levels outside the family
     ``draft`` is ungraded and refined differently in each direction, so no observed
     order involving it means anything; it is accepted (a quick look costs little), the
@@ -64,7 +68,8 @@ from orchestrator.workflows.sweep import (
 
 log = logging.getLogger(__name__)
 
-MESH_ORDER = 2.0
+#: 2 x Williams' first eigenvalue of a 3 pi / 2 elastic wedge (see the module docstring).
+MESH_ORDER = 1.09
 TIME_ORDERS = {"euler": 1.0, "bdf2": 2.0}
 DEFAULT_LEVELS = ("coarse", "medium", "fine")
 DEFAULT_STEPS = (18, 36, 72)

@@ -292,7 +292,7 @@ def default_confirm_levels(level: str) -> tuple[str, str]:
     (draft and coarse for a draft scene, which has none coarser).
 
     Why: two levels are the cheapest ladder that gives converge an estimate at all (its
-    two-level fallback, Fs = 3 with the formal order 2: wider than a three-level band,
+    two-level fallback, Fs = 3 with the formal mesh order: wider than a three-level band,
     never narrower), and the coarser level costs little beside the confirmation itself:
     the next coarser in the coarse / medium / fine family has 1/8 of the cells, draft 1/6
     of coarse's, and the ladder's run on the scene's level is the middle confirmation
