@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 from orchestrator.coupling.participants import ParticipantError
 from orchestrator.outputs.layout import SUMMARY_FILE
+from orchestrator.problem.accuracy import ExpectedError
 from orchestrator.problem.scene import Scene, SceneError, describe_keys, load_scene
 
 if TYPE_CHECKING:  # sweep pulls in the pool and Dask: imported where a command needs it
@@ -202,6 +203,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         change = s.get("efficiency_cycle_change", float("nan"))
         if math.isfinite(change):
             print(f"start-up transient: Sigma moved by {change:.1e} from the cycle a quarter period earlier")
+        expected = s.get("expected_error")
+        print(
+            ExpectedError(**expected).describe()
+            if expected
+            else "expected Sigma error: not measured for this option (bench/tradeoff.py)"
+        )
         print(f"hysteresis loop: {out / 'hysteresis.png'}")
     else:
         print(f"no efficiency: {s.get('note', 'no full cycle')}")

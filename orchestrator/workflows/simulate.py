@@ -21,6 +21,7 @@ from orchestrator.models.driver import RunFailed, RunResult
 from orchestrator.models.feasibility import check_feasible
 from orchestrator.outputs.layout import SUMMARY_FILE
 from orchestrator.outputs.summary import write_summary
+from orchestrator.problem.accuracy import expected_error
 from orchestrator.problem.scene import Scene
 
 __all__ = ["RunFailed", "RunResult", "run_scene"]
@@ -85,6 +86,8 @@ def run_scene(
         write_summary(Path(out), {"status": status, "reason": reason, "fidelity": fidelity})
         raise RunFailed(f"{reason}\nsummary: {Path(out) / SUMMARY_FILE}", status) from exc
     result.summary["fidelity"] = fidelity
+    expected = expected_error(scene)
+    result.summary["expected_error"] = expected.as_dict() if expected else None
     write_summary(result.out, result.summary)
     return result
 
