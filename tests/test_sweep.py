@@ -405,3 +405,64 @@ def test_a_points_loop_is_drawn_only_when_asked(tmp_path):
     a, b = read_results(plain)["p0000"], read_results(loops)["p0000"]
     assert a["status"] == b["status"] == "finished"
     assert a["efficiency"] == b["efficiency"] != "nan"
+
+
+def _children(pid: int) -> list[int]:
+    """The live child processes of ``pid`` (from /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_sigterm_stops_the_sweep_and_its_workers_as_ctrl_c_does(tmp_path):
+    """``kill PID`` (SIGTERM, as a batch system stops a job) of a sweep running two points on
+    two workers: the sweep says where its results are and exits 130 (as after Ctrl-C), and
+    its worker processes are gone too, not left running the points unattended; a rerun
+    finishes both."""
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    path = sweep_file(tmp_path, '[grid.product]\n"fluid.mu" = [2.0, 4.5]\n')
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "orchestrator.workflows.cli", "sweep", str(path), "--out", str(out)]
+    proc = subprocess.Popen(
+        [*cmd, "--quiet", "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
+
+    def started(pid: str) -> bool:
+        try:
+            return json.loads((out / "points" / pid / "checkpoint" / "step.json").read_text())["step"] >= 1
+        except (OSError, ValueError):
+            return False
+
+    deadline = time.monotonic() + 600
+    while proc.poll() is None and time.monotonic() < deadline and not (started("p0000") and started("p0001")):
+        time.sleep(0.05)
+    workers = _children(proc.pid)
+    assert proc.poll() is None and workers, "the sweep ended before both points were running"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert f"macfsi: sweep interrupted; {out / 'results.csv'} holds the points done so far" in err
+    deadline = time.monotonic() + 30
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [w for w in workers if _alive(w)], "worker processes outlived the sweep"
+    assert main(["sweep", str(path), "--out", str(out), "--quiet"]) == 0
+    assert {r["status"] for r in read_results(out).values()} == {"finished"}

@@ -85,7 +85,9 @@ import logging
 import math
 import multiprocessing
 import os
+import signal
 import socket
+import threading
 import time
 import tomllib
 import uuid
@@ -562,6 +564,25 @@ def _tables_first(tasks: list[_Task]) -> Iterator[_Task]:
     yield from (t for i, t in enumerate(tasks) if i not in lead)
 
 
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """While a sweep runs, SIGTERM (``kill``, a batch system's stop) raises KeyboardInterrupt
+    in the main thread, so the sweep stops its workers as on Ctrl-C. Python's default is to
+    die at once, which left the pool's workers running their points unattended."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _pool_results(
     tasks: Iterable[_Task], runner: Callable[[Scene, str, bool], dict], workers: int
 ) -> _Completed:
@@ -737,6 +758,7 @@ def _run_sweep(
     else:
         completed = (done for done in ())
     with (
+        _terminate_as_interrupt(),
         tqdm(
             total=len(sweep.points), initial=len(skipped), desc=sweep.name, unit="point", disable=not progress
         ) as bar,
