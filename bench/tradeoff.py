@@ -124,12 +124,14 @@ def overrides(scene: str, model: str, mesh: str, steps: int, tol: float | None) 
     return o + ([f"coupling.tolerance={tol!r}"] if tol is not None else [])
 
 
-def _comparable(data: dict) -> dict:
-    """A resolved scene without what does not change its answers (its name, VTU output)."""
+def _comparable(data: dict, keys: dict) -> dict:
+    """A resolved scene without what does not change its answers (its name, VTU output)
+    and restricted to the keys of ``keys`` (a run written before a key existed ran with
+    that key's behaviour of its time; the key is not compared)."""
     data = json.loads(json.dumps(data))
     data.pop("name", None)
     data.get("numerics", {}).pop("vtu_interval", None)
-    return data
+    return {s: {k: v for k, v in d.items() if k in keys.get(s, {})} for s, d in data.items() if s in keys}
 
 
 def _finished(out: Path, scene) -> bool:
@@ -141,7 +143,8 @@ def _finished(out: Path, scene) -> bool:
         written = tomllib.loads((out / "scene.toml").read_text())
     except (OSError, ValueError):
         return False
-    return summary.get("status") == "finished" and _comparable(written) == _comparable(scene_to_dict(scene))
+    now = scene_to_dict(scene)
+    return summary.get("status") == "finished" and _comparable(written, now) == _comparable(now, written)
 
 
 def ladder_point(ladder: Path, cfg: tuple) -> Path | None:

@@ -213,6 +213,23 @@ def test_the_absolute_criterion_reads_the_interface_residual_norm():
     assert its == {"absolute": 12, "relative": 10}
 
 
+def test_a_size_floor_stops_a_step_near_a_zero_of_the_load_at_the_runs_accuracy():
+    """x~ = 0.5 x + b + noise, the fixed point 2b ~ 1e-5 small beside the run's scale 1e-2,
+    the operator's answer jittering by 1e-8 (a fluid converged to its own tolerance):
+    relative to |x~| alone 1e-4 asks for 2e-9, below the jitter, and the step does not
+    converge in 30 iterations; relative to max(|x~|, 1e-2) it converges in 3 (Picard then
+    the secant step) to within 1e-6 of the fixed point: the run's tolerance x its scale."""
+    rng = np.random.default_rng(3)
+    b = 0.5e-5 * np.ones(4)
+    H = lambda x: 0.5 * x + b + 1e-8 * rng.standard_normal(4)
+    opts = CouplingOptions(tolerance=1e-4, convergence="relative", max_iterations=30, reuse_steps=0)
+    with pytest.raises(CouplingDivergence, match="no convergence"):
+        solve_step(H, np.zeros(4), make_accelerator(opts), opts)
+    res = solve_step(H, np.zeros(4), make_accelerator(opts), opts, size_floor=1e-2)
+    assert res.iterations == 3 and res.residuals[-1] <= 1e-4
+    assert np.linalg.norm(res.x - 2 * b) <= 1e-6
+
+
 def test_a_non_finite_reported_quantity_stops_the_step():
     H = lambda x: Evaluation(-x + 1.0, {"pressure": np.full(3, np.nan)})
     opts = CouplingOptions()

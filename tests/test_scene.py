@@ -159,6 +159,7 @@ def test_every_coupling_key_reaches_the_coupling_options():
         method="aitken",
         convergence="relative",
         converge_on="all",
+        relative_to="iterate",
         tolerance=3e-5,
         absolute_tolerance=2e-9,
         max_iterations=17,

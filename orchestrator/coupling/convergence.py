@@ -9,7 +9,12 @@ the step, ``q_k - q_{k-1}``. A quantity has no measure before its second evaluat
 Criteria (registry :data:`CONVERGENCE`, built by :func:`make_criterion`):
 
 - ``relative``: ``|r_q|_2 <= tolerance |q_new|_2`` for every measured quantity (as
-  preCICE's ``relative-convergence-measure``);
+  preCICE's ``relative-convergence-measure``); for ``x`` the caller may give a size floor
+  (:func:`orchestrator.coupling.solve_step`'s ``size_floor``): ``|r_x|_2 <= tolerance
+  max(|x~|_2, floor)``. A coupled run's floor (``coupling.relative_to = "peak"``) is the
+  largest ``|x~|`` of its accepted steps: where the load passes through zero the
+  interface displacement does too, and a test relative to it alone asks for an absolute
+  accuracy far below what the rest of the run is solved to (measured below);
 - ``absolute``: ``|r_x|_2 <= absolute_tolerance`` on the interface quantity (its unit);
 - ``relative-or-absolute``: either of them.
 
@@ -56,9 +61,11 @@ class Measure:
         return 0.0 if self.change == 0 else float(np.inf)
 
 
-def measure(new: np.ndarray, old: np.ndarray) -> Measure:
-    """The :class:`Measure` of a quantity that went from ``old`` to ``new``."""
-    return Measure(float(np.linalg.norm(np.asarray(new) - np.asarray(old))), float(np.linalg.norm(new)))
+def measure(new: np.ndarray, old: np.ndarray, size_floor: float = 0.0) -> Measure:
+    """The :class:`Measure` of a quantity that went from ``old`` to ``new``; its size is
+    ``max(|new|, size_floor)`` (a scale below which the relative test does not tighten)."""
+    size = max(float(np.linalg.norm(new)), size_floor)
+    return Measure(float(np.linalg.norm(np.asarray(new) - np.asarray(old))), size)
 
 
 class Criterion(Protocol):

@@ -97,7 +97,8 @@ Operator = Callable[[np.ndarray], np.ndarray | Evaluation]
 class PicardResult:
     """Outcome of one time step's fixed-point iteration.
 
-    ``residuals`` are the relative interface residuals ``|x~ - x| / |x~|`` per iteration;
+    ``residuals`` are the relative interface residuals ``|x~ - x| / max(|x~|, size_floor)``
+    per iteration;
     ``quantities`` the last evaluation's reported quantities (empty for a bare operator).
     """
 
@@ -113,6 +114,7 @@ def solve_step(
     accelerator: Accelerator,
     options: CouplingOptions,
     admissible: Callable[[np.ndarray], str | None] | None = None,
+    size_floor: float = 0.0,
 ) -> PicardResult:
     """Iterate ``x = operator(x)`` from ``x0`` until the interface residual converges.
 
@@ -129,6 +131,9 @@ def solve_step(
     admissible : optional; ``admissible(x)`` returns None if ``x`` may be evaluated, or a
         short reason why not. Refused iterates are halved towards the last evaluated one
         and never reach ``operator`` (see the module docstring).
+    size_floor : the relative test's smallest size of ``x~`` (its unit, >= 0): the step has
+        converged when ``|x~ - x| <= tolerance max(|x~|, size_floor)``; 0 (default): relative
+        to ``|x~|`` alone. The residuals reported are relative to the same size.
 
     Raises
     ------
@@ -193,7 +198,7 @@ def solve_step(
             x = x_last + 0.5 * (x - x_last)
         x_last = x
         x_tilde, quantities = (out.x, dict(out.quantities)) if isinstance(out, Evaluation) else (out, {})
-        measures: dict[str, Measure] = {INTERFACE: measure(x_tilde, x)}
+        measures: dict[str, Measure] = {INTERFACE: measure(x_tilde, x, size_floor)}
         measures.update({q: measure(v, reported[q]) for q, v in quantities.items() if q in reported})
         reported = quantities
         norm_r, rel = measures[INTERFACE].change, measures[INTERFACE].relative

@@ -12,7 +12,8 @@ the displacement of the solid's interface nodes (m):
 4. its interface displacement is ``H(x)``; the accelerator proposes the next ``x``.
 
 After convergence the step is accepted: the history row and the checkpoint (both
-participants' restart tokens, the predictor's history, the quasi-Newton columns) go to
+participants' restart tokens, the predictor's history, the quasi-Newton columns, the
+largest interface displacement so far: the convergence test's scale) go to
 disk first, then both participants accept, so a killed run resumes from the last
 accepted step. The participants are behind interfaces
 (:mod:`orchestrator.coupling.participants`): :func:`openfoam_run` builds the run with
@@ -145,6 +146,7 @@ class CoupledRun:
             self.previous = [solid.interface_displacement()]
             self.fluid_work = 0.0
             self.closure_max: dict = {}
+            self.interface_peak = 0.0  # largest |x~| of the accepted steps (m)
             self._record(None, 0, [0.0], 0, 0.0)
             self._save_checkpoint()
 
@@ -157,6 +159,7 @@ class CoupledRun:
             "fluid": self.fluid.restart_token(),
             "fluid_work": self.fluid_work,
             "closure_max": self.closure_max,
+            "interface_peak": self.interface_peak,
             "timers": {"fluid": self.timers.fluid, "solid": self.timers.solid},
         }
         arrays = {f"solid_{k}": v for k, v in self.solid.restart_token().items()}
@@ -172,6 +175,10 @@ class CoupledRun:
         self.solid.restore(_prefixed(arrays, "solid_"))
         self.fluid.restore(meta["fluid"], self.step)
         self.previous = list(arrays["previous"])
+        # a checkpoint from before the key: the peak of the steps it still holds
+        self.interface_peak = float(
+            meta.get("interface_peak", max(float(np.linalg.norm(x)) for x in self.previous))
+        )
         self.accelerator.load_state(_prefixed(arrays, "qn_"))
         # Rows after the checkpoint (a kill between row and checkpoint) are redone.
         self.history.truncate(self.step + 1)
@@ -287,7 +294,8 @@ class CoupledRun:
 
         x0 = self._predictor()
         try:
-            result = solve_step(operator, x0, self.accelerator, self.options, admissible)
+            floor = self.interface_peak if self.options.relative_to == "peak" else 0.0
+            result = solve_step(operator, x0, self.accelerator, self.options, admissible, floor)
         except InadmissibleIterate as exc:
             last = refused[-1]
             raise self._closed(
@@ -308,6 +316,7 @@ class CoupledRun:
         # solid's own nodes (higher-order faces included) so the energy balance closes.
         self.fluid_work -= self.solid.interface_work()
         self.previous = (self.previous + [x_new])[-PREDICTOR_HISTORY:]
+        self.interface_peak = max(self.interface_peak, float(np.linalg.norm(result.x)))
         self.step += 1
         # The solid accepts in memory; the fluid accepts (and prunes t_n on disk) only after
         # the row and the checkpoint are written: a kill in between leaves a checkpoint whose

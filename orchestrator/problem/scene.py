@@ -153,6 +153,12 @@ class CouplingConfig:
     tolerance: float = quantity(
         1e-4, "1", 0.0, 1.0, doc="relative change |q_new - q_old| / |q_new| of each measured q"
     )
+    relative_to: str = choice(
+        "peak",
+        ("iterate", "peak"),
+        doc="what |r_x| is relative to: the iterate's |x~| (preCICE's), or the larger of it "
+        "and the largest |x~| of the run's accepted steps",
+    )
     absolute_tolerance: float = quantity(
         0.0, "m", 0.0, lo_open=False, doc="absolute residual norm of x (0: relative only)"
     )
