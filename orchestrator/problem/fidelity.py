@@ -22,9 +22,10 @@ from dataclasses import dataclass
 from orchestrator.problem.pi_groups import REYNOLDS_STOKES, SOLID_INERTIA_QUASI_STATIC, pi_groups
 from orchestrator.problem.scene import Scene
 
-#: Largest H / L_T for the slice model. Measured (bench/tradeoff.py): at the default
-#: H / L_T = 0.2 the slice Sigma is 1.7-1.9 % above the 3D run's on the same mesh level at
-#: omega*mu = 10, 90 and 200 pi Pa (the end regions, ~H long, are where it differs).
+#: Largest H / L_T for the slice model (the end regions, ~H long, are where it differs from
+#: 3D). Measured (bench/tradeoff.py) at the default H / L_T = 0.2, omega*mu = 90 pi Pa: the
+#: slice Sigma on coarse is 0.14 % below the extrapolated 3D value (which is itself +- 2.6 %)
+#: and 1.5 % above the 3D run on the same level; no H / L_T beyond 0.2 has been measured.
 SLENDER = 0.25
 
 
