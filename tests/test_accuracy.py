@@ -94,7 +94,7 @@ def test_a_run_records_and_prints_its_expected_error(tmp_path, monkeypatch, caps
     summary = json.loads((out / "summary.json").read_text())
     assert summary["expected_error"]["option"] == "slice-draft-s12"
     assert summary["expected_error"]["sigma"] == 0.011 and summary["expected_error"]["applies"] is True
-    assert "expected Sigma error 1.10% against the converged 3D value" in capsys.readouterr().out
+    assert "expected Sigma error 1.10% against the extrapolated 3D value" in capsys.readouterr().out
 
     out2 = tmp_path / "unmeasured"
     overrides = [*DRAFT_SLICE, "numerics.steps_per_cycle=16"]

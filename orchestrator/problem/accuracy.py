@@ -111,7 +111,7 @@ class ExpectedError:
         """One line for a run's output."""
         scope = "" if self.applies else f" (measured at another scene: {self.why})"
         return (
-            f"expected Sigma error {self.sigma:.2%} against the converged 3D value "
+            f"expected Sigma error {self.sigma:.2%} against the extrapolated 3D value "
             f"(largest of {len(self.per_scene)} scenes; the reference itself +- "
             f"{self.reference_uncertainty:.2%}){scope}"
         )
