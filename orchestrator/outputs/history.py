@@ -34,7 +34,10 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "j_max_matrix": ("1", "largest element volume ratio (mean dilatation v_e/V_e) in the matrix"),
     "newton_iterations": ("1", "solid Newton iterations in the step (summed over coupling)"),
     "coupling_iterations": ("1", "Picard iterations of the step"),
-    "coupling_residual": ("1", "final relative interface displacement residual"),
+    "coupling_residual": (
+        "1",
+        "final interface displacement residual relative to coupling.relative_to's size",
+    ),
     "wall_time_s": ("s", "wall-clock time of the step"),
 }
 
