@@ -466,3 +466,34 @@ def test_sigterm_stops_the_sweep_and_its_workers_as_ctrl_c_does(tmp_path):
     assert not [w for w in workers if _alive(w)], "worker processes outlived the sweep"
     assert main(["sweep", str(path), "--out", str(out), "--quiet"]) == 0
     assert {r["status"] for r in read_results(out).values()} == {"finished"}
+
+
+def test_a_directory_from_before_a_key_existed_is_continued_with_the_keys_value(tmp_path, caplog):
+    """A sweep directory written by a macfsi without ``coupling.relative_to`` (its record
+    lacks the key) is the same sweep: the rerun goes on, says which key its points continue
+    with and its value, and records it; a key whose value differs is still refused."""
+    import json
+    import logging
+
+    from orchestrator.workflows.sweep import SWEEP_RECORD, _check_directory
+
+    sweep = load_sweep(sweep_file(tmp_path, '[grid.product]\n"fluid.mu" = [2.0, 4.5]\n'))
+    out = tmp_path / "out"
+    out.mkdir()
+    _check_directory(sweep, out)
+    record = json.loads((out / SWEEP_RECORD).read_text())
+    for scene in record["points"].values():
+        del scene["coupling"]["relative_to"]
+    (out / SWEEP_RECORD).write_text(json.dumps(record))
+    with caplog.at_level(logging.WARNING, logger="orchestrator.workflows.sweep"):
+        _check_directory(sweep, out)
+    assert f"{out} was made before macfsi had coupling.relative_to: its points continue with " in caplog.text
+    assert "coupling.relative_to = 'peak'" in caplog.text
+    assert all(
+        "relative_to" in s["coupling"]
+        for s in json.loads((out / SWEEP_RECORD).read_text())["points"].values()
+    )
+    record["points"]["p0000"]["fluid"]["mu"] = 3.0
+    (out / SWEEP_RECORD).write_text(json.dumps(record))
+    with pytest.raises(SweepError, match="point p0000 differs in fluid.mu"):
+        _check_directory(sweep, out)

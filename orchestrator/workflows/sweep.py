@@ -367,28 +367,40 @@ def _record(sweep: Sweep) -> dict[str, Any]:
 
 
 def _check_directory(sweep: Sweep, out: Path) -> None:
-    """Refuse a DIR made by a different sweep (ids would name other points)."""
+    """Refuse a DIR made by a different sweep (ids would name other points).
+
+    A key the record lacks is one macfsi gained after DIR was made: it is not a
+    difference, and the points continue with its value now (logged, so that a rerun can
+    ``--set`` the old behaviour)."""
     path = out / SWEEP_RECORD
     new = _record(sweep)
     if path.exists():
         old = json.loads(path.read_text())["points"]
+        added: dict[str, Any] = {}
         for pid, scene in new["points"].items():
-            if pid in old and old[pid] != scene:
-                diff = [
-                    f"{s}.{k}"
-                    for s in scene
-                    if isinstance(scene[s], dict)
-                    for k in scene[s]
-                    if old[pid].get(s, {}).get(k) != scene[s][k]
-                ]
+            if pid not in old:
+                continue
+            sections = [s for s in scene if isinstance(scene[s], dict)]
+            diff = [
+                f"{s}.{k}"
+                for s in sections
+                for k in scene[s]
+                if k in old[pid].get(s, {}) and old[pid][s][k] != scene[s][k]
+            ]
+            if diff or any(old[pid].get(s) != v for s, v in scene.items() if s not in sections):
                 raise SweepError(
                     f"{out} was made by a different sweep: point {pid} differs in "
                     f"{', '.join(diff) or 'its scene'}; use another --out"
                 )
-        if set(old) - set(new["points"]):
-            raise SweepError(
-                f"{out} was made by a different sweep (it has points "
-                f"{sorted(set(old) - set(new['points']))}); use another --out"
+            added |= {
+                f"{s}.{k}": v for s in sections for k, v in scene[s].items() if k not in old[pid].get(s, {})
+            }
+        if added:
+            log.warning(
+                "%s was made before macfsi had %s: its points continue with %s",
+                out,
+                ", ".join(sorted(added)),
+                ", ".join(f"{k} = {v!r}" for k, v in sorted(added.items())),
             )
     _atomic_write(path, json.dumps(new, indent=1) + "\n")
     _atomic_write(
