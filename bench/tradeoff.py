@@ -57,6 +57,8 @@ SCENES = {"default": [], "small": ["fluid.mu=0.5"], "large": ["fluid.mu=10.0"]}
 #: The reference ladder of each scene: a 3D mesh study (``macfsi converge``).
 REFERENCE_LEVELS = ("coarse", "medium")
 REFERENCE_STEPS = 36
+#: The coupling tolerance the ladder runs at (the scene's, cases/default.toml).
+REFERENCE_TOLERANCE = 1e-4
 TABLE = ROOT / "orchestrator" / "problem" / "model_errors.json"
 LEVELS = ("draft", "coarse", "medium", "fine")
 #: A run directory whose history changed this recently (s) belongs to a running process.
@@ -150,14 +152,14 @@ def _finished(out: Path, scene) -> bool:
 def ladder_point(ladder: Path, cfg: tuple) -> Path | None:
     """The reference ladder's run directory of option ``cfg``, if the ladder has that point."""
     model, mesh, steps, tol = cfg
-    default_tol = 1e-4  # the scene's coupling.tolerance (cases/default.toml)
-    if model == "3d" and mesh in REFERENCE_LEVELS and steps == REFERENCE_STEPS and tol == default_tol:
+    if model == "3d" and mesh in REFERENCE_LEVELS and steps == REFERENCE_STEPS and tol == REFERENCE_TOLERANCE:
         return ladder / "points" / f"{mesh}-{steps}"
     return None
 
 
 def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool, ladder: Path) -> dict:
     from orchestrator.outputs.history import read_history
+    from orchestrator.problem.accuracy import option_key
     from orchestrator.problem.scene import load_scene
 
     model, mesh, steps, tol = cfg
@@ -206,7 +208,7 @@ def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool, ladder: Pat
         "reused": reused,
         "load": round(os.getloadavg()[0], 2),
         "dir": str(out),
-        "option": _option_key(scene),
+        "option": option_key(scene),
     }
     try:
         summary = json.loads((out / "summary.json").read_text())
@@ -224,12 +226,6 @@ def run_one(scene_name: str, cfg: tuple, budget: float, fresh: bool, ladder: Pat
         "p_center_max": float(summary.get("max_p_center", math.nan)),
         "wall_s": wall,
     }
-
-
-def _option_key(scene) -> dict:
-    from orchestrator.problem.accuracy import option_key
-
-    return option_key(scene)
 
 
 # ---------------------------------------------------------------------- references
@@ -317,7 +313,7 @@ def with_time_correction(ref: dict, scene_rows: list[dict]) -> dict:
         for r in scene_rows
         if r["model"] == "3d"
         and r["mesh"] == "coarse"
-        and r["tolerance"] == 1e-4
+        and r["tolerance"] == REFERENCE_TOLERANCE
         and r["status"] == "finished"
     }
     if ref["kind"] != "extrapolated" or not {18, 36, 72} <= set(ladder):
@@ -340,8 +336,6 @@ def add_errors(rows: list[dict], references: dict[str, dict | None]) -> None:
         by_scene.setdefault(r["scene"], []).append(r)
     for scene, scene_rows in by_scene.items():
         ref = references.get(scene) or finest_run(scene_rows)
-        if ref is not None:
-            ref = references[scene] = with_time_correction(ref, scene_rows)
         finest = next(
             (r for r in scene_rows if r["mesh"] == REFERENCE_LEVELS[-1] and r["model"] == "3d"), None
         )
@@ -512,6 +506,10 @@ def main() -> None:
     )
     rows = [run_one(s, cfg, args.budget, args.fresh, ladders[s]) for s, cfg in plan]
     rows.sort(key=lambda r: (list(SCENES).index(r["scene"]), r["model"], LEVELS.index(r["mesh"]), r["steps"]))
+    references = {
+        name: ref and with_time_correction(ref, [r for r in rows if r["scene"] == name])
+        for name, ref in references.items()
+    }
     add_errors(rows, references)
     RESULTS.mkdir(exist_ok=True)
     write_csv(RESULTS / "tradeoff.csv", rows, list(COLUMNS))
