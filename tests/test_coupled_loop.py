@@ -58,7 +58,7 @@ def test_a_full_run_finishes_with_its_energy_and_mass_balanced(straight):
     rate at which the solid's cavity (the solid's own volume integral) loses volume,
     within 2e-3 of the largest outflow: the two see the same wall only up to the coupling
     tolerance (1e-4 on the displacement, on walls whose motion is ~1e-2 of their position)
-    and the fluid's quad midpoint rule."""
+    and the fluid's quad midpoint rule. summary.json reports that figure."""
     s, out, result = straight
     assert result.summary["status"] == "finished" and result.summary["model"] == "3d"
     assert 0.0 < result.summary["efficiency"] < 1.0
@@ -68,6 +68,10 @@ def test_a_full_run_finishes_with_its_energy_and_mass_balanced(straight):
     loss = -np.diff(h["cavity_volume"]) / s.time_step
     q = h["exit_flow_rate"][1:]
     assert np.max(np.abs(q - loss)) < 2e-3 * np.abs(q).max()
+    # the summary reports it, in the squeeze film's own (backward Euler) differences
+    assert result.summary["flow_balance_error"] == pytest.approx(
+        np.max(np.abs(q - loss)) / np.abs(q).max(), rel=1e-12
+    )
     assert 1.0 < result.summary["mean_coupling_iterations"] <= 6.0
 
 

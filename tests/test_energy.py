@@ -158,3 +158,47 @@ def test_a_run_whose_start_up_transient_has_not_died_out_says_so(caplog):
         late = cycle_figures(scene, history(lambda t: standard_linear_solid(t) + c * np.exp(-t / tau)))
     assert late["efficiency_cycle_change"] > CYCLE_CHANGE_WARNING
     assert "transient has not died out" in caplog.text and "numerics.cycles" in caplog.text
+
+
+def _cavity(scene, scheme, kick=0.0, at=0):
+    """A cavity of volume V0 (1 - a (1 - cos omega t)) over 1.5 cycles whose exit flow is its
+    volume loss in ``scheme``'s differences, the flow of step ``at`` raised by ``kick`` of
+    the peak flow."""
+    from orchestrator.problem.time_schemes import history_rates
+
+    n = int(1.5 * scene.numerics.steps_per_cycle)
+    t = np.arange(n + 1) * scene.time_step
+    volume = 1e-9 * (1 - 0.01 * (1 - np.cos(scene.loading.omega * t)))
+    q = np.r_[0.0, -history_rates(scheme, volume, scene.time_step)]
+    q[at] += kick * np.abs(q).max()
+    return {
+        "t": t,
+        "step": np.arange(n + 1),
+        "omega_t": scene.loading.omega * t,
+        "exit_flow_rate": q,
+        "cavity_volume": volume,
+    }
+
+
+def test_the_mass_balance_is_measured_in_the_fluid_s_own_differences(caplog):
+    """summary.json's ``flow_balance_error``: a BDF2 fluid's exit flow balances the cavity's
+    BDF2 volume rate to round-off; in backward-Euler differences the same flow misses it by
+    Euler's error, (dt/2) V'' against V', i.e. omega dt / 2 = pi/36 of the peak flow at 36
+    steps per cycle (within 2 %: sampled peaks; measured 1.2 % below). Step 20's flow raised by 1 % of the peak shows there as 1e-2, above
+    ``FLOW_BALANCE_WARNING`` (5e-3), with a warning naming the coupling tolerance."""
+    from orchestrator.outputs.summary import FLOW_BALANCE_WARNING, flow_balance
+    from orchestrator.problem.scene import Scene
+
+    scene = Scene()
+    with caplog.at_level("WARNING"):
+        exact = flow_balance(scene, _cavity(scene, "bdf2"), "bdf2")
+    assert exact["flow_balance_error"] < 1e-12 and not caplog.records
+    assert flow_balance(scene, _cavity(scene, "bdf2"), "euler")["flow_balance_error"] == pytest.approx(
+        math.pi / 36, rel=0.02
+    )
+    with caplog.at_level("WARNING"):
+        kicked = flow_balance(scene, _cavity(scene, "bdf2", kick=0.01, at=20), "bdf2")
+    assert kicked["flow_balance_error"] == pytest.approx(0.01, rel=1e-9)
+    assert FLOW_BALANCE_WARNING < 0.01
+    assert kicked["flow_balance_at"] == {"step": 20, "omega_t": pytest.approx(20 * 2 * math.pi / 36)}
+    assert "mass balance" in caplog.text and "coupling.tolerance" in caplog.text

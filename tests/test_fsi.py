@@ -4,6 +4,7 @@ A quarter cycle at 24 steps per cycle (6 steps, the loading ramp from rest) keep
 to seconds; the balances below hold step by step, not only over a cycle.
 """
 
+import json
 import os
 import signal
 import subprocess
@@ -61,13 +62,15 @@ def reference_run(tmp_path_factory):
 def test_mass_balance_exit_flow_equals_cavity_volume_loss(reference_run):
     """Incompressible fluid: exit flow rate at t_n+1 = minus the cavity's volume rate in the
     time scheme's differences (BDF2, the default) within MASS_BALANCE of the peak flow rate,
-    every step."""
+    every step; summary.json reports that figure."""
     h = read(reference_run)
     s = scene()
     loss = -history_rates(s.numerics.time_scheme, h["cavity_volume"], s.time_step)
     q = h["exit_flow_rate"][1:]
     assert np.all(q > 0)
     assert np.max(np.abs(q - loss)) < MASS_BALANCE * q.max()
+    summary = json.loads((reference_run / "summary.json").read_text())
+    assert summary["flow_balance_error"] == pytest.approx(np.max(np.abs(q - loss)) / q.max(), rel=1e-12)
 
 
 def test_second_order_time_keeps_the_mass_balance_in_its_own_differences(tmp_path):

@@ -89,6 +89,10 @@ class FluidLoads:
 class FluidParticipant(Protocol):
     """A fluid solver behind the coupling loop."""
 
+    #: the differences (``"euler"`` or ``"bdf2"``) in which its exit flow is the rate at
+    #: which its cavity loses volume (the run's mass balance is checked in them)
+    time_scheme: str
+
     def step(self, t_n: float, dt: float, wall_displacement: np.ndarray) -> FluidLoads:
         """One step from the accepted state at ``t_n`` with the wall at ``wall_displacement``
         ((n, 3), m, from the reference configuration) at ``t_n + dt``; repeatable."""

@@ -39,7 +39,7 @@ from orchestrator.coupling.participants import FluidFailed, SolidFailed
 from orchestrator.coupling.picard import CouplingDivergence
 from orchestrator.outputs.history import History
 from orchestrator.outputs.layout import SCENE_FILE, SUMMARY_FILE, checkpoint_path
-from orchestrator.outputs.summary import finish_summary
+from orchestrator.outputs.summary import finish_summary, flow_balance
 from orchestrator.problem.pi_groups import pi_groups
 from orchestrator.problem.scene import Scene, write_scene
 
@@ -148,6 +148,12 @@ class Stepper(Protocol):
     model: str
     #: where the solver logs are (None: the model writes none)
     logs: Path | None
+
+    @property
+    def flow_scheme(self) -> str:
+        """The differences in which its exit flow is its cavity's volume loss rate
+        (:func:`orchestrator.outputs.summary.flow_balance`)."""
+        ...
 
     def advance(self) -> dict[str, Any]: ...
 
@@ -266,5 +272,6 @@ def summarise(
         **({"closed_at": closed_at} if closed_at else {}),
         "pi_groups": pi_groups(model.scene).as_dict(),
     }
+    summary |= flow_balance(model.scene, h, model.flow_scheme)
     summary |= model.summary_extra()
     return finish_summary(model.scene, h, model.out, summary, model=model.model, plot=plot)

@@ -91,6 +91,8 @@ class FoamFluid:
         #: runner wall face -> position in the cell's wall faces (matched by their nodes)
         self.wall_to_face = _wall_face_map(runner.case.wall_faces, meshes)
         self.logs = runner.case_dir / "logs"
+        #: OpenFOAM's ddt scheme moves the mesh with its own differences
+        self.time_scheme = "bdf2" if runner.case.config.ddt_scheme == "backward" else "euler"
 
     @classmethod
     def create(cls, scene: Scene, meshes: CellMeshes, case_dir: Path, attach: bool) -> FoamFluid:

@@ -356,6 +356,10 @@ class CoupledRun:
         return row
 
     # ------------------------------------------------------------------ the loop
+    @property
+    def flow_scheme(self) -> str:
+        return self.fluid.time_scheme
+
     def summary_extra(self) -> dict:
         return {}
 

@@ -1002,6 +1002,11 @@ class SliceRun:
             },
         )
 
+    @property
+    def flow_scheme(self) -> str:
+        # the lubrication flow's continuity is discretised in the scene's scheme
+        return self.scene.numerics.time_scheme
+
     def summary_extra(self) -> dict:
         t = self.table
         extra: dict = {

@@ -59,6 +59,9 @@ class SqueezeFilmFluid:
         return makes the evaluation raise :class:`FluidFailed` with it.
     """
 
+    #: its outflow is the backward-Euler volume loss, whatever the scene's scheme
+    time_scheme = "euler"
+
     def __init__(self, scene: Scene, meshes: CellMeshes, fail: FailureHook | None = None):
         solid = meshes.solid
         pos = np.full(len(solid.points), -1)

@@ -14,6 +14,7 @@ import numpy as np
 from orchestrator.outputs.energy import CYCLE_CHANGE_WARNING, cycle_change, cycle_energy, steady_cycle
 from orchestrator.outputs.layout import HYSTERESIS_FILE, SUMMARY_FILE
 from orchestrator.problem.scene import Scene
+from orchestrator.problem.time_schemes import history_rates
 
 log = logging.getLogger(__name__)
 
@@ -22,6 +23,46 @@ def _finite_max(values: np.ndarray) -> float:
     values = np.asarray(values, float)
     values = values[np.isfinite(values)]
     return float(values.max()) if values.size else float("nan")
+
+
+#: Bound on a step's |exit flow - the solid cavity's volume loss rate|, share of the run's
+#: peak exit flow (issue 12's). On the default point, coarse, 36 steps: 3.9e-3 at coupling
+#: tolerance 1e-4 (the fluid's polygonal wall against the solid's curved faces; medium
+#: 0.9e-3), 1.65e-2 at 1e-3, where a step accepted after one iteration leaves the fluid
+#: on the predicted wall (docs/solver-facts.md).
+FLOW_BALANCE_WARNING = 5e-3
+
+
+def flow_balance(scene: Scene, h: Mapping[str, np.ndarray], scheme: str) -> dict[str, Any]:
+    """The run's worst step of the mass balance: exit flow against the solid cavity's
+    volume loss rate in the differences ``scheme`` (the fluid's), as a share of the peak
+    exit flow.
+
+    An incompressible fluid leaves the cavity as fast as the cavity shrinks, so the two
+    differ only by the coupling's residual and by the fluid's wall not being the solid's
+    curved cavity wall. Empty for a history without both columns or a step.
+    """
+    if "exit_flow_rate" not in h or "cavity_volume" not in h or len(h["t"]) < 2:
+        return {}
+    q = np.asarray(h["exit_flow_rate"][1:], float)
+    peak = float(np.max(np.abs(q)))
+    if not peak > 0:
+        return {}
+    loss = -history_rates(scheme, h["cavity_volume"], scene.time_step)
+    error = np.abs(q - loss) / peak
+    k = int(np.nanargmax(error))
+    worst = float(error[k])
+    at = {"step": int(h["step"][k + 1]), "omega_t": float(h["omega_t"][k + 1])}
+    if worst > FLOW_BALANCE_WARNING:
+        log.warning(
+            "mass balance: in step %d the exit flow misses the solid cavity's volume rate by "
+            "%.2g of the peak flow (bound %g): tighten coupling.tolerance (%g) or refine the mesh",
+            at["step"],
+            worst,
+            FLOW_BALANCE_WARNING,
+            scene.coupling.tolerance,
+        )
+    return {"flow_balance_error": worst, "flow_balance_at": at}
 
 
 def cycle_figures(scene: Scene, h: Mapping[str, np.ndarray]) -> dict[str, Any]:

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 from orchestrator.coupling.participants import ParticipantError
 from orchestrator.outputs.layout import SUMMARY_FILE
+from orchestrator.outputs.summary import FLOW_BALANCE_WARNING
 from orchestrator.problem.accuracy import ExpectedError
 from orchestrator.problem.scene import Scene, SceneError, describe_keys, load_scene
 
@@ -203,6 +204,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         change = s.get("efficiency_cycle_change", float("nan"))
         if math.isfinite(change):
             print(f"start-up transient: Sigma moved by {change:.1e} from the cycle a quarter period earlier")
+        if "energy_balance_error" in s and "flow_balance_error" in s:
+            print(
+                f"balances: energy {s['energy_balance_error']:.1e} of the input; exit flow against "
+                f"the cavity's volume rate {s['flow_balance_error']:.1e} of the peak flow at worst "
+                f"(step {s['flow_balance_at']['step']}; bound {FLOW_BALANCE_WARNING:g})"
+            )
         expected = s.get("expected_error")
         print(
             ExpectedError(**expected).describe()
