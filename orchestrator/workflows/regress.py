@@ -101,8 +101,9 @@ SUMMARY_EXACT = ("status", "steps")
 #: energy balance error, of the input energy): compared within ``tol`` of 1, not of their
 #: own magnitude, which is round-off near zero (a 2-thread or another CPU's run moves the
 #: energy balance error by 2e-6 to 2e-3 of itself, 1e-13 to 1.2e-7 of the input energy).
-#: Sigma's change from the cycle a quarter period earlier is a share of the input energy too.
-RESIDUAL_FIGURES = ("energy_balance_error", "efficiency_cycle_change")
+#: Sigma's change from the cycle a quarter period earlier is a share of the input energy too,
+#: and the mass balance one of the peak exit flow (round-off in the slice model: 3e-14).
+RESIDUAL_FIGURES = ("energy_balance_error", "efficiency_cycle_change", "flow_balance_error")
 #: The environment variables that set a run's threads (the sweep sets them to 1 if unset).
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 PACKAGES = ("macfsi", "numpy", "scipy", "scikit-fem", "pypardiso", "mkl", "meshio", "fieldcompare")
