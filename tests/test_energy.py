@@ -184,8 +184,9 @@ def test_the_mass_balance_is_measured_in_the_fluid_s_own_differences(caplog):
     """summary.json's ``flow_balance_error``: a BDF2 fluid's exit flow balances the cavity's
     BDF2 volume rate to round-off; in backward-Euler differences the same flow misses it by
     Euler's error, (dt/2) V'' against V', i.e. omega dt / 2 = pi/36 of the peak flow at 36
-    steps per cycle (within 2 %: sampled peaks; measured 1.2 % below). Step 20's flow raised by 1 % of the peak shows there as 1e-2, above
-    ``FLOW_BALANCE_WARNING`` (5e-3), with a warning naming the coupling tolerance."""
+    steps per cycle (within 2 %, the peaks being sampled; measured 1.2 % below). Step 20's
+    flow raised by 1 % of the peak shows there as 1e-2, above ``FLOW_BALANCE_WARNING``
+    (5e-3), with a warning naming the coupling tolerance."""
     from orchestrator.outputs.summary import FLOW_BALANCE_WARNING, flow_balance
     from orchestrator.problem.scene import Scene
 
