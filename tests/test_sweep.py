@@ -497,3 +497,16 @@ def test_a_directory_from_before_a_key_existed_is_continued_with_the_keys_value(
     (out / SWEEP_RECORD).write_text(json.dumps(record))
     with pytest.raises(SweepError, match="point p0000 differs in fluid.mu"):
         _check_directory(sweep, out)
+
+
+def test_a_directory_with_points_the_sweep_lacks_is_another_sweep(tmp_path):
+    """A DIR made by a sweep of three points, rerun with two of them: its third point's id
+    would be left to a result no sweep file names, so the rerun is refused (naming it)."""
+    from orchestrator.workflows.sweep import _check_directory
+
+    out = tmp_path / "out"
+    out.mkdir()
+    _check_directory(load_sweep(sweep_file(tmp_path, '[grid.product]\n"fluid.mu" = [2.0, 4.5, 6.0]\n')), out)
+    fewer = load_sweep(sweep_file(tmp_path, '[grid.product]\n"fluid.mu" = [2.0, 4.5]\n'))
+    with pytest.raises(SweepError, match=r"it has points \['p0002'\]"):
+        _check_directory(fewer, out)

@@ -395,6 +395,11 @@ def _check_directory(sweep: Sweep, out: Path) -> None:
             added |= {
                 f"{s}.{k}": v for s in sections for k, v in scene[s].items() if k not in old[pid].get(s, {})
             }
+        if set(old) - set(new["points"]):
+            raise SweepError(
+                f"{out} was made by a different sweep (it has points "
+                f"{sorted(set(old) - set(new['points']))}); use another --out"
+            )
         if added:
             log.warning(
                 "%s was made before macfsi had %s: its points continue with %s",
